@@ -1,0 +1,126 @@
+"""Command-line front end of ``scripts/run_experiment.py`` (also ``ilc_run_experiment``).
+
+Exit codes: 0 success, 1 a run failed (a node crashed, a trial timed out), 2 bad
+input (configuration or arguments), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_ros.core.config import load_config
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.summary import table2_lines
+
+__all__ = ["main", "parse_args", "MODES"]
+
+MODES = ("offline", "lockstep", "realtime", "hardware")
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """Parse the runner's arguments."""
+    ap = argparse.ArgumentParser(
+        prog="run_experiment.py",
+        description="Run an ILC experiment: trials 0..N, a summary.json and (graph modes) "
+                    "one rosbag2 directory per trial.",
+    )
+    ap.add_argument("--config", required=True, type=Path, help="experiment YAML")
+    ap.add_argument("--mode", choices=MODES, default="lockstep",
+                    help="offline (no ROS), lockstep (deterministic graph; default), "
+                         "realtime (1 kHz wall clock) or hardware (no plant node)")
+    ap.add_argument("--iterations", type=int, default=None,
+                    help="learning iterations N: trials 0..N (default: the config's)")
+    ap.add_argument("--duration", type=float, default=None, help="trial length [s]")
+    ap.add_argument("--seed", type=int, default=None, help="seed of the random plant parts")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="run directory (default runs/<name>-<mode>-<time>)")
+    ap.add_argument("--set", dest="overrides", action="append", default=[],
+                    metavar="SECTION.KEY=VALUE", help="override one config key (repeatable)")
+    ap.add_argument("--processes", choices=("separate", "composed"), default="separate",
+                    help="graph layout: one process per node, or all in one process")
+    ap.add_argument("--domain-id", type=int, default=None,
+                    help="ROS_DOMAIN_ID (default: a free one)")
+    ap.add_argument("--discovery-range", choices=("localhost", "subnet"), default="localhost",
+                    help="ROS_AUTOMATIC_DISCOVERY_RANGE (default localhost)")
+    ap.add_argument("--no-record", action="store_true", help="graph modes: no bags")
+    ap.add_argument("--no-report", action="store_true", help="skip the report at the end")
+    ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
+    args = ap.parse_args(argv)
+    if args.iterations is not None and args.iterations < 0:
+        ap.error(f"--iterations must be >= 0, got {args.iterations}")
+    if args.duration is not None and not args.duration > 0:
+        ap.error(f"--duration must be > 0 s, got {args.duration}")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 232:
+        ap.error(f"--domain-id must be in 0..232, got {args.domain_id}")
+    return args
+
+
+def _fmt(r: np.ndarray) -> str:
+    return "[" + " ".join(f"{x:.5f}" for x in r) + "]"
+
+
+def progress_line(k: int, n: int, rmse: Any, seconds: float, status: str) -> str:
+    """The live line printed after each trial."""
+    return f"trial {k:>3}/{n}  rmse {_fmt(np.asarray(rmse))} rad  {seconds:6.2f} s  {status}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    args = parse_args(argv)
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    try:
+        cfg = load_config(args.config, overrides)
+        if args.iterations is not None:
+            cfg["trial"]["iterations"] = args.iterations
+        if args.duration is not None:
+            cfg["trial"]["duration"] = args.duration
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        out = args.out or Path("runs") / f"{cfg['name']}-{args.mode}-{stamp}"
+        out.mkdir(parents=True, exist_ok=True)
+        print(f"ilc_ros: {cfg['name']} | mode {args.mode} | trials 0..{cfg['trial']['iterations']}"
+              f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
+              flush=True)
+        t0 = time.perf_counter()
+        if args.mode == "offline":
+            code = _run_offline(cfg, out, args.quiet)
+        else:
+            from ilc_ros.graph import run_graph
+
+            code = run_graph(cfg, out, args)
+    except IlcConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    except IlcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    print(f"wall time {time.perf_counter() - t0:.1f} s; summary: {out / 'summary.json'}")
+    if code == 0 and args.mode != "offline" and not args.no_record and not args.no_report:
+        from ilc_ros.report import make_report
+
+        make_report(out)
+    return code
+
+
+def _run_offline(cfg: dict[str, Any], out: Path, quiet: bool) -> int:
+    from ilc_ros.offline import run_offline
+
+    def progress(k: int, n: int, rmse: np.ndarray, dt: float, status: str) -> None:
+        if not quiet:
+            print(progress_line(k, n, rmse, dt, status), flush=True)
+
+    res = run_offline(cfg, out_dir=out, progress=progress)
+    trials = [{"index": i, "rmse": list(r)} for i, r in enumerate(res.rmse)]
+    print("\nRMSE [rad] against the paper's Table 2:")
+    print("\n".join(table2_lines(cfg["robot"]["joints"], trials)))
+    return 0

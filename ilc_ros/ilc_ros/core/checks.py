@@ -1,0 +1,70 @@
+"""Input-checking helpers used at the core's boundary (in the spirit of python-control)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ilc_ros.core.errors import IlcShapeError, IlcValueError
+
+FloatArray = NDArray[np.float64]
+
+__all__ = ["FloatArray", "as_vector", "as_matrix", "check_finite"]
+
+
+def as_vector(x: Any, n: int, name: str, *, finite: bool = True) -> FloatArray:
+    """Return ``x`` as a float64 vector of length ``n``.
+
+    Parameters
+    ----------
+    x : array_like
+        Scalar (broadcast to ``n``) or sequence of length ``n``.
+    n : int
+        Expected length.
+    name : str
+        Name used in error messages.
+    finite : bool
+        Reject NaN and inf when True.
+
+    Returns
+    -------
+    (n,) ndarray
+
+    Raises
+    ------
+    IlcShapeError
+        If ``x`` is neither a scalar nor of length ``n``.
+    IlcValueError
+        If ``finite`` and ``x`` holds NaN or inf.
+    """
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise IlcShapeError(f"{name}: expected shape ({n},), got {arr.shape}")
+    if finite:
+        check_finite(arr, name)
+    return arr
+
+
+def as_matrix(x: Any, rows: int, cols: int, name: str) -> FloatArray:
+    """Return ``x`` as a finite float64 array of shape ``(rows, cols)``.
+
+    Raises
+    ------
+    IlcShapeError, IlcValueError
+    """
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.shape != (rows, cols):
+        raise IlcShapeError(f"{name}: expected shape ({rows}, {cols}), got {arr.shape}")
+    check_finite(arr, name)
+    return arr
+
+
+def check_finite(arr: FloatArray, name: str) -> None:
+    """Raise :class:`IlcValueError` naming ``name`` if ``arr`` holds NaN or inf."""
+    if not np.all(np.isfinite(arr)):
+        bad = np.flatnonzero(~np.isfinite(np.ravel(arr)))
+        raise IlcValueError(f"{name}: non-finite value at flat index {bad[:5].tolist()}")

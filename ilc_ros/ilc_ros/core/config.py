@@ -1,0 +1,304 @@
+"""One experiment, one configuration: the schema, loading and validation.
+
+Every tunable number of an experiment is a key of :data:`SCHEMA`, with its type,
+default and description. The YAML file, the runner's ``--set`` overrides and the ROS
+parameters the nodes declare are all checked against this one table, so there are no
+hidden defaults in node code.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ilc_ros.core.errors import IlcConfigError
+
+__all__ = ["Key", "SCHEMA", "load_config", "validate_config", "apply_override", "defaults"]
+
+PI = math.pi
+
+
+@dataclass(frozen=True)
+class Key:
+    """One configuration key.
+
+    Attributes
+    ----------
+    kind : str
+        ``float``, ``int``, ``str``, ``bool``, ``vec`` (n floats, or one broadcast to n)
+        or ``names`` (list of str).
+    default : object
+    doc : str
+        Description, with the SI unit in brackets.
+    lo, hi : float or None
+        Inclusive bounds for numbers (each element for ``vec``).
+    choices : tuple of str or None
+    positive : bool
+        Strictly greater than ``lo`` rather than ``>=``.
+    """
+
+    kind: str
+    default: Any
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    choices: tuple[str, ...] | None = None
+    positive: bool = False
+
+
+_J = ["joint1", "joint2", "joint3", "joint4"]
+
+SCHEMA: dict[str, dict[str, Key]] = {
+    "robot": {
+        "urdf": Key("str", "package://ilc_ros/urdf/open_manipulator_x.urdf",
+                    "URDF path: package://, absolute, or relative to the config file"),
+        "joints": Key("names", _J, "controlled joints, in the order of every vector"),
+        "gravity": Key("vec3", [0.0, 0.0, -9.81], "gravity in the world frame [m/s²]"),
+        "effort_limit": Key("vec", [4.1] * 4, "symmetric effort limit [N·m]", lo=0.0,
+                            positive=True),
+    },
+    "trajectory": {
+        "kind": Key("str", "sine", "sine (eq. 33) or csv", choices=("sine", "csv")),
+        "amplitude": Key("vec", [2 * PI / 3, PI / 4, PI / 4, PI / 3], "sine amplitude [rad]"),
+        "omega": Key("vec", [0.4, 0.6, 1.5, 1.0], "sine angular frequency [rad/s]"),
+        "phase": Key("vec", [0.0] * 4, "sine phase [rad]"),
+        "offset": Key("vec", [0.0] * 4, "sine offset [rad]"),
+        "file": Key("str", "", "csv: file with columns time, <joints> [s, rad]"),
+        "smoothing": Key("float", -1.0,
+                         "csv: smoothing-spline penalty; -1 picks it by cross-validation"),
+    },
+    "trial": {
+        "duration": Key("float", 20.0, "trial length [s]", lo=0.0, positive=True),
+        "rate": Key("float", 1000.0, "control rate [Hz]", lo=1.0, hi=20000.0),
+        "iterations": Key("int", 10, "learning iterations: trials 0..N are run", lo=0),
+    },
+    "controller": {
+        "kp": Key("vec", [8.0] * 4, "proportional gain [N·m/rad]", lo=0.0),
+        "kd": Key("vec", [0.1] * 4, "derivative gain [N·m·s/rad]", lo=0.0),
+        "velocity": Key("str", "filtered", "velocity for the D term: measured or filtered "
+                        "(low-pass derivative of position, as the paper)",
+                        choices=("measured", "filtered")),
+        "velocity_cutoff": Key("float", 50.0, "cut-off of the velocity filter [Hz]", lo=0.0,
+                               positive=True),
+    },
+    "learning": {
+        "law": Key("str", "paper", "paper (eq. 8) or robust (Q-filtered eq. 8)",
+                   choices=("paper", "robust")),
+        "gamma": Key("float", 0.3, "learning gain [-]", lo=0.0, positive=True),
+        "q_cutoff": Key("float", 2.0, "robust: Q-filter cut-off [Hz]", lo=0.0, positive=True),
+        "q_order": Key("int", 2, "robust: Butterworth order of one Q-filter pass", lo=1, hi=8),
+        "feedforward_limit": Key("vec", [4.1] * 4, "bound on |tau_ilc| [N·m]", lo=0.0,
+                                 positive=True),
+        "monitor": Key("str", "none", "on RMSE growth: none (report), stop, rollback",
+                       choices=("none", "stop", "rollback")),
+        "monitor_tolerance": Key("float", 0.1, "relative RMSE growth that trips the monitor",
+                                 lo=0.0),
+    },
+    "plant": {
+        "integrator": Key("str", "euler", "semi-implicit euler or rk4", choices=("euler", "rk4")),
+        "substeps": Key("int", 4, "integration steps per control period", lo=1, hi=1000),
+        "mass_scale": Key("float", 1.0, "true link masses / URDF masses [-]", lo=0.0,
+                          positive=True),
+        "inertia_scale": Key("float", 1.0, "true link inertias / URDF inertias [-]", lo=0.0,
+                             positive=True),
+        "viscous": Key("vec", [0.0] * 4, "viscous friction [N·m·s/rad]", lo=0.0),
+        "coulomb": Key("vec", [0.0] * 4, "Coulomb friction [N·m]", lo=0.0),
+        "coulomb_velocity": Key("float", 0.02, "tanh smoothing velocity of Coulomb [rad/s]",
+                                lo=0.0, positive=True),
+        "payload_mass": Key("float", 0.0, "payload point mass [kg]", lo=0.0),
+        "payload_frame": Key("str", "end_effector_link", "frame the payload is fixed in"),
+        "payload_com": Key("vec3", [0.0, 0.0, 0.0], "payload position in that frame [m]"),
+        "sensor_resolution": Key("float", 0.0, "encoder step [rad/count]; 0 = ideal", lo=0.0),
+        "sensor_noise": Key("float", 0.0, "position noise std [rad]", lo=0.0),
+        "velocity_resolution": Key("float", 0.0, "velocity step [rad/s/count]; 0 = ideal",
+                                   lo=0.0),
+        "velocity_noise": Key("float", 0.0, "velocity noise std [rad/s]", lo=0.0),
+        "disturbance_amplitude": Key("vec", [0.0] * 4, "repetitive torque amplitude [N·m]",
+                                     lo=0.0),
+        "disturbance_omega": Key("vec", [1.0] * 4, "repetitive torque frequency [rad/s]"),
+        "noise_torque_std": Key("vec", [0.0] * 4, "non-repetitive torque std [N·m]", lo=0.0),
+        "noise_torque_cutoff": Key("float", 5.0, "non-repetitive torque bandwidth [Hz]",
+                                   lo=0.0, positive=True),
+    },
+    "seed": {"value": Key("int", 0, "seed of every random part (trial k uses (seed, k))")},
+}
+
+_TOP_SCALARS = {"seed"}  # written as `seed: 0` in YAML, stored as seed.value
+_META = {"name", "description"}
+
+
+def defaults() -> dict[str, Any]:
+    """The configuration with every key at its default."""
+    out: dict[str, Any] = {sec: {k: copy.deepcopy(v.default) for k, v in keys.items()}
+                           for sec, keys in SCHEMA.items()}
+    out["name"] = "default"
+    out["description"] = ""
+    return out
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _check_number(path: str, x: Any, key: Key) -> float:
+    if not _is_num(x):
+        raise IlcConfigError(path, x, f"expected a number ({key.doc})")
+    xf = float(x)
+    if not math.isfinite(xf):
+        raise IlcConfigError(path, x, "must be finite")
+    if key.lo is not None and (xf <= key.lo if key.positive else xf < key.lo):
+        raise IlcConfigError(path, x, f"must be {'>' if key.positive else '>='} {key.lo}")
+    if key.hi is not None and xf > key.hi:
+        raise IlcConfigError(path, x, f"must be <= {key.hi}")
+    return xf
+
+
+def _check(path: str, x: Any, key: Key, n: int) -> Any:
+    if key.kind == "float":
+        return _check_number(path, x, key)
+    if key.kind == "int":
+        if not isinstance(x, int) or isinstance(x, bool):
+            raise IlcConfigError(path, x, "expected an integer")
+        _check_number(path, x, key)
+        return int(x)
+    if key.kind == "bool":
+        if not isinstance(x, bool):
+            raise IlcConfigError(path, x, "expected true or false")
+        return x
+    if key.kind == "str":
+        if not isinstance(x, str):
+            raise IlcConfigError(path, x, "expected a string")
+        if key.choices is not None and x not in key.choices:
+            raise IlcConfigError(path, x, f"expected one of {list(key.choices)}")
+        return x
+    if key.kind == "names":
+        if not (isinstance(x, list) and x and all(isinstance(s, str) and s for s in x)):
+            raise IlcConfigError(path, x, "expected a non-empty list of names")
+        if len(set(x)) != len(x):
+            raise IlcConfigError(path, x, "names must be unique")
+        return list(x)
+    if key.kind in ("vec", "vec3"):
+        m = 3 if key.kind == "vec3" else n
+        if _is_num(x) and key.kind == "vec":
+            x = [x] * m
+        if not isinstance(x, list) or len(x) != m:
+            got = len(x) if isinstance(x, list) else type(x).__name__
+            raise IlcConfigError(path, x, f"expected {m} numbers, got {got}")
+        return [_check_number(path, e, key) for e in x]
+    raise AssertionError(f"unknown schema kind {key.kind}")  # pragma: no cover
+
+
+def validate_config(raw: Mapping[str, Any], base_dir: Path | None = None) -> dict[str, Any]:
+    """Check ``raw`` against :data:`SCHEMA` and fill in defaults.
+
+    Parameters
+    ----------
+    raw : mapping
+        Parsed YAML: sections of keys, ``seed`` as a plain integer.
+    base_dir : Path or None
+        Directory relative paths (URDF, CSV) are resolved against; stored as
+        ``config_dir``.
+
+    Returns
+    -------
+    dict
+        The resolved configuration (every key present).
+
+    Raises
+    ------
+    IlcConfigError
+        On the first unknown key, wrong type, wrong vector length or bad value.
+    """
+    if not isinstance(raw, Mapping):
+        raise IlcConfigError("<root>", raw, "expected a mapping of sections")
+    cfg = defaults()
+    for sec, body in raw.items():
+        if sec in _META:
+            cfg[sec] = str(body)
+            continue
+        if sec == "config_dir":
+            continue
+        if sec not in SCHEMA:
+            raise IlcConfigError(sec, body, f"unknown section; expected {sorted(SCHEMA)}")
+        if sec in _TOP_SCALARS and not isinstance(body, Mapping):
+            body = {"value": body}
+        if not isinstance(body, Mapping):
+            raise IlcConfigError(sec, body, "expected a mapping of keys")
+        for k in body:
+            if k not in SCHEMA[sec]:
+                raise IlcConfigError(f"{sec}.{k}", body[k],
+                                     f"unknown key; {sec} has {sorted(SCHEMA[sec])}")
+    # joints first: they fix the vector length n for everything else.
+    robot = raw.get("robot", {}) or {}
+    joints = _check("robot.joints", robot.get("joints", cfg["robot"]["joints"]),
+                    SCHEMA["robot"]["joints"], 0)
+    n = len(joints)
+    for sec, keys in SCHEMA.items():
+        body = raw.get(sec, {})
+        if sec in _TOP_SCALARS and not isinstance(body, Mapping):
+            body = {"value": body}
+        body = body or {}
+        for k, key in keys.items():
+            value = body.get(k, key.default)
+            if key.kind == "vec" and k not in body and len(key.default) != n:
+                value = [key.default[0]] * n  # defaults are written for 4 joints
+            cfg[sec][k] = _check(f"{sec}.{k}", value, key, n)
+    if cfg["trajectory"]["kind"] == "csv" and not cfg["trajectory"]["file"]:
+        raise IlcConfigError("trajectory.file", "", "kind csv needs a file")
+    cfg["config_dir"] = str(base_dir) if base_dir is not None else str(Path.cwd())
+    return cfg
+
+
+def apply_override(raw: dict[str, Any], assignment: str) -> None:
+    """Apply ``section.key=value`` (value parsed as YAML) to ``raw`` in place.
+
+    Raises
+    ------
+    IlcConfigError
+        If the assignment is malformed.
+    """
+    path, sep, text = assignment.partition("=")
+    parts = path.strip().split(".")
+    if not sep or not path or (len(parts) != 2 and parts != ["seed"]):
+        raise IlcConfigError("--set", assignment, "expected section.key=value")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise IlcConfigError(path, text, f"not valid YAML: {exc}") from exc
+    if parts == ["seed"]:
+        raw["seed"] = value
+        return
+    sec = raw.setdefault(parts[0], {})
+    if not isinstance(sec, dict):
+        raise IlcConfigError(parts[0], sec, "expected a mapping of keys")
+    sec[parts[1]] = value
+
+
+def load_config(path: str | Path, overrides: list[str] | None = None) -> dict[str, Any]:
+    """Read, override and validate a YAML experiment file.
+
+    Raises
+    ------
+    IlcConfigError
+        If the file cannot be read or parsed, or any key is bad.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except OSError as exc:
+        raise IlcConfigError("--config", str(p), f"cannot read: {exc.strerror}") from exc
+    try:
+        raw = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise IlcConfigError("--config", str(p), f"not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict):
+        raise IlcConfigError("--config", str(p), "expected a mapping of sections")
+    for ov in overrides or []:
+        apply_override(raw, ov)
+    return validate_config(raw, p.resolve().parent)

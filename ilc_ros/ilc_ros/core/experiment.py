@@ -1,0 +1,216 @@
+"""Build every core object from one resolved configuration, and run trials without ROS.
+
+:class:`Experiment` is the single place that turns a configuration into objects. The
+offline runner loops :meth:`Experiment.run_trial`; the nodes build the same
+``Experiment`` and use its parts (reference table, ID table, PD, law, plant) sample by
+sample, which is why both give the same numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.controllers import PDController, inverse_dynamics_table, mix
+from ilc_ros.core.errors import IlcConfigError, IlcModelError
+from ilc_ros.core.filters import QFilter
+from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, RobustLaw
+from ilc_ros.core.metrics import max_abs_error, rmse
+from ilc_ros.core.model import RobotModel, resolve_package_uri
+from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
+from ilc_ros.core.trajectory import ReferenceTable, SampledTrajectory, SineTrajectory, Trajectory
+
+__all__ = ["Experiment", "TrialData", "build_model", "build_trajectory", "build_plant"]
+
+
+def build_model(cfg: dict[str, Any]) -> RobotModel:
+    """Nominal model from ``cfg['robot']``; raises :class:`IlcConfigError` on a bad URDF."""
+    r = cfg["robot"]
+    try:
+        path = resolve_package_uri(r["urdf"], Path(cfg["config_dir"]))
+        return RobotModel.from_urdf(path, r["joints"], r["gravity"])
+    except IlcModelError as exc:
+        raise IlcConfigError("robot.urdf", r["urdf"], str(exc)) from exc
+
+
+def build_trajectory(cfg: dict[str, Any]) -> Trajectory:
+    """Desired trajectory from ``cfg['trajectory']``."""
+    tr = cfg["trajectory"]
+    if tr["kind"] == "sine":
+        return SineTrajectory(tr["amplitude"], tr["omega"], tr["phase"], tr["offset"])
+    path = Path(tr["file"])
+    if not path.is_absolute():
+        path = Path(cfg["config_dir"]) / path
+    lam = None if tr["smoothing"] < 0 else tr["smoothing"]
+    return SampledTrajectory.from_csv(path, cfg["robot"]["joints"], lam)
+
+
+def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plant:
+    """The simulated arm of ``cfg['plant']``, built on a copy of ``nominal``."""
+    p = cfg["plant"]
+    true = nominal.scaled(p["mass_scale"], p["inertia_scale"])
+    try:
+        true = true.with_payload(p["payload_mass"], p["payload_frame"], p["payload_com"])
+    except IlcModelError as exc:
+        raise IlcConfigError("plant.payload_frame", p["payload_frame"], str(exc)) from exc
+    return Plant(
+        true,
+        period,
+        p["substeps"],
+        p["integrator"],
+        np.asarray(cfg["robot"]["effort_limit"]),
+        Friction(np.asarray(p["viscous"]), np.asarray(p["coulomb"]), p["coulomb_velocity"]),
+        SensorModel(p["sensor_resolution"], p["sensor_noise"], p["velocity_resolution"],
+                    p["velocity_noise"]),
+        Disturbance(np.asarray(p["disturbance_amplitude"]), np.asarray(p["disturbance_omega"]),
+                    np.asarray(p["noise_torque_std"]), p["noise_torque_cutoff"]),
+        seed=cfg["seed"]["value"],
+    )
+
+
+@dataclass
+class TrialData:
+    """Everything one trial produced, on its time grid.
+
+    Attributes
+    ----------
+    q : (N, n) ndarray [rad]
+        True joint positions at the samples (the plant's state).
+    q_meas : (N, n) ndarray [rad]
+        What the sensor reported.
+    tau_id, tau_fb, tau_ilc, tau_cmd : (N, n) ndarray [N·m]
+        The three parts and the saturated sum actually commanded.
+    rmse, max_error : (n,) ndarray [rad]
+        Of ``q`` against the reference.
+    """
+
+    q: FloatArray
+    q_meas: FloatArray
+    tau_id: FloatArray
+    tau_fb: FloatArray
+    tau_ilc: FloatArray
+    tau_cmd: FloatArray
+    rmse: FloatArray
+    max_error: FloatArray
+
+
+class Experiment:
+    """All core objects of one configuration.
+
+    Parameters
+    ----------
+    cfg : dict
+        Output of :func:`ilc_ros.core.config.validate_config`.
+    duration : float or None [s]
+        Override of ``trial.duration``.
+
+    Attributes
+    ----------
+    model : RobotModel
+        Nominal model (used by the inverse dynamics).
+    period_ns : int
+        Control period in integer nanoseconds; sample ``i`` is at ``i * period_ns``.
+    n_samples : int
+        Samples per trial, ``round(duration * rate)``.
+    ref : ReferenceTable
+    tau_id : (N, n) ndarray [N·m]
+    """
+
+    def __init__(self, cfg: dict[str, Any], duration: float | None = None) -> None:
+        self.cfg = cfg
+        tr = cfg["trial"]
+        self.duration = float(tr["duration"] if duration is None else duration)
+        if not self.duration > 0:
+            raise IlcConfigError("trial.duration", self.duration, "must be > 0 s")
+        self.rate = float(tr["rate"])
+        self.period_ns = round(1e9 / self.rate)
+        self.period = self.period_ns * 1e-9
+        self.n_samples = round(self.duration * self.rate)
+        if self.n_samples < 2:
+            raise IlcConfigError("trial.duration", self.duration, "gives fewer than 2 samples")
+        self.model = build_model(cfg)
+        self.joints = list(cfg["robot"]["joints"])
+        self.n = self.model.n
+        self.effort_limit = np.asarray(cfg["robot"]["effort_limit"], dtype=np.float64)
+        self.trajectory = build_trajectory(cfg)
+        self.ref = ReferenceTable.sample(self.trajectory, self.n_samples, self.period_ns)
+        self._check_limits()
+        self.tau_id = inverse_dynamics_table(self.model, self.ref)
+
+    def _check_limits(self) -> None:
+        tr = self.cfg["trajectory"]
+        key = "trajectory.amplitude" if tr["kind"] == "sine" else "trajectory.file"
+        lo, hi = self.model.lower, self.model.upper
+        qmin, qmax = self.ref.q.min(axis=0), self.ref.q.max(axis=0)
+        for j, name in enumerate(self.joints):
+            if qmin[j] < lo[j] or qmax[j] > hi[j]:
+                raise IlcConfigError(
+                    key, tr[key.split(".")[1]],
+                    f"{name} reaches [{qmin[j]:.4f}, {qmax[j]:.4f}] rad, outside its limits "
+                    f"[{lo[j]:.4f}, {hi[j]:.4f}] rad",
+                )
+
+    # -- factories shared with the nodes ----------------------------------------------------
+    def make_pd(self) -> PDController:
+        """The PD feedback of ``cfg['controller']``."""
+        c = self.cfg["controller"]
+        return PDController(np.asarray(c["kp"]), np.asarray(c["kd"]), c["velocity"],
+                            c["velocity_cutoff"])
+
+    def make_law(self) -> LearningLaw:
+        """The learning law of ``cfg['learning']``."""
+        lc = self.cfg["learning"]
+        limit = np.asarray(lc["feedforward_limit"])
+        if lc["law"] == "paper":
+            return PaperLaw(lc["gamma"], limit)
+        return RobustLaw(lc["gamma"], QFilter(lc["q_cutoff"], self.rate, lc["q_order"]), limit)
+
+    def make_monitor(self) -> LearningMonitor:
+        """The learning monitor of ``cfg['learning']``."""
+        lc = self.cfg["learning"]
+        return LearningMonitor(lc["monitor"], lc["monitor_tolerance"])
+
+    def make_plant(self) -> Plant:
+        """The simulated arm of ``cfg['plant']``."""
+        return build_plant(self.cfg, self.model, self.period)
+
+    def zero_memory(self) -> FloatArray:
+        """``tau_ilc[-1] = 0`` on the trial grid, (N, n) [N·m]."""
+        return np.zeros((self.n_samples, self.n))
+
+    def sample_time(self, i: int) -> float:
+        """Time of sample ``i`` [s], formed from integer nanoseconds as a node does."""
+        return (i * self.period_ns) * 1e-9
+
+    # -- the offline trial --------------------------------------------------------------------
+    def run_trial(
+        self, tau_ilc: FloatArray, trial: int, plant: Plant, pd: PDController
+    ) -> TrialData:
+        """Run one trial with learned feedforward ``tau_ilc`` (N, n) [N·m], no ROS.
+
+        Per sample: measure, PD, mix (eq. 3 with saturation), step the plant with the
+        command held over the period. This is the order the node graph runs in.
+        """
+        ref, n_s = self.ref, self.n_samples
+        q_log = np.empty((n_s, self.n))
+        qm_log = np.empty((n_s, self.n))
+        fb_log = np.empty((n_s, self.n))
+        cmd_log = np.empty((n_s, self.n))
+        plant.reset(ref.q[0], ref.qd[0], trial)
+        pd.reset(ref.qd[0])
+        limit = self.effort_limit
+        for i in range(n_s):
+            q_m, v_m = plant.measure()
+            q_log[i] = plant.q
+            qm_log[i] = q_m
+            tau_pd = pd.command(ref.q[i], ref.qd[i], q_m, v_m, self.sample_time(i))
+            tau = mix(tau_ilc[i], self.tau_id[i], tau_pd, limit)
+            fb_log[i] = tau_pd
+            cmd_log[i] = tau
+            plant.step(tau)
+        return TrialData(q_log, qm_log, self.tau_id, fb_log, np.asarray(tau_ilc), cmd_log,
+                         rmse(ref.q, q_log), max_abs_error(ref.q, q_log))

@@ -1,0 +1,60 @@
+"""Zero-phase low-pass filtering of whole trials (the ILC Q-filter)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.signal import butter, sosfiltfilt
+
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.errors import IlcConfigError, IlcShapeError
+
+__all__ = ["QFilter"]
+
+
+class QFilter:
+    """Zero-phase Butterworth low-pass with a DC gain of exactly 1.
+
+    Parameters
+    ----------
+    cutoff_hz : float [Hz]
+        -3 dB frequency of one pass (the forward-backward pair is -6 dB there).
+    rate_hz : float [Hz]
+        Sample rate of the signals it filters.
+    order : int
+        Butterworth order of one pass.
+
+    Notes
+    -----
+    ``butter`` leaves the DC gain a few ULP away from 1; over many ILC iterations
+    even that compounds, so the first section's numerator is rescaled to make the
+    product of the sections' DC gains 1 to machine precision.
+    """
+
+    def __init__(self, cutoff_hz: float, rate_hz: float, order: int = 2) -> None:
+        if not 0 < cutoff_hz < rate_hz / 2:
+            raise IlcConfigError(
+                "learning.q_cutoff", cutoff_hz, f"must be in (0, {rate_hz / 2}) Hz (Nyquist)"
+            )
+        if not 1 <= order <= 8:
+            raise IlcConfigError("learning.q_order", order, "must be in 1..8")
+        sos = butter(order, cutoff_hz, btype="low", fs=rate_hz, output="sos")
+        dc = np.prod(sos[:, :3].sum(axis=1) / sos[:, 3:].sum(axis=1))
+        sos[0, :3] /= dc
+        self.sos = sos
+        self.cutoff_hz = cutoff_hz
+        self.rate_hz = rate_hz
+        self.order = order
+
+    def __call__(self, x: FloatArray) -> FloatArray:
+        """Filter ``x`` (N, n) along time (axis 0); returns an (N, n) array.
+
+        Raises
+        ------
+        IlcShapeError
+            If ``x`` is not 2-D.
+        """
+        arr = np.asarray(x, dtype=np.float64)
+        if arr.ndim != 2:
+            raise IlcShapeError(f"x: expected (N, n), got {arr.shape}")
+        padlen = min(3 * (2 * len(self.sos) + 1), arr.shape[0] - 1)
+        return np.asarray(sosfiltfilt(self.sos, arr, axis=0, padlen=padlen))

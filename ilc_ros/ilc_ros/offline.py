@@ -1,0 +1,97 @@
+"""The ``offline`` mode: the same trials as the node graph, in a plain loop with no ROS.
+
+Used for tuning, for reference numbers, and as the oracle the lockstep graph is tested
+against (ARCHITECTURE §1).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_ros.core.experiment import Experiment, TrialData
+from ilc_ros.summary import RunSummary, save_memory
+
+__all__ = ["OfflineResult", "run_offline"]
+
+
+@dataclass
+class OfflineResult:
+    """Per-trial results of an offline run.
+
+    Attributes
+    ----------
+    rmse : list of (n,) ndarray [rad]
+    status : list of str
+    last : TrialData or None
+        The last trial's full data (kept for plots and tests).
+    """
+
+    rmse: list[np.ndarray] = field(default_factory=list)
+    status: list[str] = field(default_factory=list)
+    last: TrialData | None = None
+    first: TrialData | None = None
+
+
+def run_offline(
+    cfg: dict[str, Any],
+    iterations: int | None = None,
+    duration: float | None = None,
+    out_dir: Path | None = None,
+    progress: Callable[[int, int, np.ndarray, float, str], None] | None = None,
+) -> OfflineResult:
+    """Run trials ``0..iterations`` of ``cfg`` offline.
+
+    Parameters
+    ----------
+    cfg : dict
+        Resolved configuration.
+    iterations : int or None
+        Overrides ``trial.iterations``; ``iterations + 1`` trials are run.
+    duration : float or None [s]
+        Overrides ``trial.duration``.
+    out_dir : Path or None
+        Where ``summary.json`` and ``memory/`` go; nothing is written when None.
+    progress : callable or None
+        Called as ``progress(k, N, rmse, seconds, status)`` after each trial.
+    """
+    exp = Experiment(cfg, duration)
+    n_iter = cfg["trial"]["iterations"] if iterations is None else iterations
+    plant, pd, law, monitor = exp.make_plant(), exp.make_pd(), exp.make_law(), exp.make_monitor()
+    summary = RunSummary(out_dir, "offline", cfg, duration=exp.duration,
+                         iterations=n_iter) if out_dir else None
+    memory = exp.zero_memory()
+    best_memory = memory
+    result = OfflineResult()
+    for k in range(n_iter + 1):
+        t0 = time.perf_counter()
+        if out_dir is not None:
+            save_memory(out_dir, k, memory)
+        data = exp.run_trial(memory, k, plant, pd)
+        decision = monitor.observe(k, data.rmse)
+        if monitor.best_trial == k:
+            best_memory = memory
+        if decision.learn:
+            memory = law.update(memory, data.tau_fb)
+        elif decision.use_best:
+            memory = best_memory
+        dt = time.perf_counter() - t0
+        result.rmse.append(data.rmse)
+        result.status.append(decision.status)
+        result.last = data
+        if k == 0:
+            result.first = data
+        if summary is not None:
+            rms_meas = np.sqrt(np.mean((exp.ref.q - data.q_meas) ** 2, axis=0))
+            summary.add_trial(k, data.rmse, decision.status, rmse_measured=rms_meas,
+                              max_error=data.max_error, wall_s=round(dt, 3))
+        if progress is not None:
+            progress(k, n_iter, data.rmse, dt, decision.status)
+    if summary is not None:
+        summary.write(finished=True)
+    return result

@@ -1,0 +1,110 @@
+"""The run directory's ``summary.json`` and ILC memory files, written atomically.
+
+Shared by the offline runner and the iteration manager so both modes write the same
+file. Each write goes to a temporary file that is then renamed, so a crash leaves the
+previous complete version in place.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_ros import __version__
+from ilc_ros.core.metrics import PAPER_TABLE2
+
+__all__ = ["RunSummary", "atomic_write_bytes", "save_memory", "load_memory", "table2_lines"]
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a fsynced temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_memory(run_dir: Path, trial: int, tau_ilc: np.ndarray) -> Path:
+    """Store the ILC memory used in ``trial`` as ``memory/trial_XXXX.npy`` (N, n) [N·m]."""
+    import io
+
+    buf = io.BytesIO()
+    np.save(buf, np.asarray(tau_ilc, dtype=np.float64))
+    path = run_dir / "memory" / f"trial_{trial:04d}.npy"
+    atomic_write_bytes(path, buf.getvalue())
+    return path
+
+
+def load_memory(run_dir: Path, trial: int) -> np.ndarray:
+    """Read back what :func:`save_memory` wrote."""
+    return np.asarray(np.load(run_dir / "memory" / f"trial_{trial:04d}.npy"))
+
+
+class RunSummary:
+    """Builds and rewrites ``DIR/summary.json`` after every trial.
+
+    Parameters
+    ----------
+    run_dir : Path
+    mode : str
+        ``offline``, ``lockstep``, ``realtime`` or ``hardware``.
+    cfg : dict
+        The resolved configuration.
+    """
+
+    def __init__(self, run_dir: Path, mode: str, cfg: dict[str, Any], **extra: Any) -> None:
+        self.path = run_dir / "summary.json"
+        self.doc: dict[str, Any] = {
+            "version": __version__,
+            "mode": mode,
+            "joints": list(cfg["robot"]["joints"]),
+            "rmse_of": "true joint position of the plant (sim) / measured position (hardware)",
+            "units": {"rmse": "rad", "max_error": "rad", "wall_s": "s"},
+            "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "config": cfg,
+            "paper_table2": {k: list(v) for k, v in PAPER_TABLE2.items()},
+            "trials": [],
+            **extra,
+        }
+
+    def add_trial(self, index: int, rmse: np.ndarray, status: str, **fields: Any) -> None:
+        """Append trial ``index`` and rewrite the file."""
+        entry: dict[str, Any] = {"index": index, "rmse": [float(x) for x in rmse],
+                                 "status": status}
+        for k, v in fields.items():
+            entry[k] = [float(x) for x in v] if isinstance(v, np.ndarray) else v
+        self.doc["trials"].append(entry)
+        self.write()
+
+    def write(self, **fields: Any) -> None:
+        """Rewrite the file, optionally setting top-level ``fields``."""
+        self.doc.update(fields)
+        atomic_write_bytes(self.path, json.dumps(self.doc, indent=2).encode() + b"\n")
+
+
+def table2_lines(joints: list[str], trials: list[dict[str, Any]]) -> list[str]:
+    """Lines comparing trial 0 and trial 10 with the paper's Table 2."""
+    by_index = {t["index"]: t for t in trials}
+    first, tenth = by_index.get(0), by_index.get(10)
+    lines = [f"{'joint':<10}{'paper before':>14}{'ours trial 0':>14}"
+             f"{'paper after 10':>16}{'ours trial 10':>15}"]
+    for j, name in enumerate(joints):
+        pb = PAPER_TABLE2["before"][j] if j < 4 else float("nan")
+        pa = PAPER_TABLE2["after_10"][j] if j < 4 else float("nan")
+        o0 = f"{first['rmse'][j]:.4f}" if first else "-"
+        o10 = f"{tenth['rmse'][j]:.4f}" if tenth else "-"
+        lines.append(f"{name:<10}{pb:>14.4f}{o0:>14}{pa:>16.4f}{o10:>15}")
+    return lines

@@ -1,0 +1,9 @@
+#!/usr/bin/env python3
+"""Run an ILC experiment. See ``--help`` and the README."""
+
+import sys
+
+from ilc_ros.cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())
