@@ -51,6 +51,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-record", action="store_true", help="graph modes: no bags")
     ap.add_argument("--no-report", action="store_true", help="skip the report at the end")
     ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
+    ap.add_argument("--force", action="store_true",
+                    help="overwrite a run directory that already holds a run")
     args = ap.parse_args(argv)
     if args.iterations is not None and args.iterations < 0:
         ap.error(f"--iterations must be >= 0, got {args.iterations}")
@@ -84,6 +86,12 @@ def main(argv: list[str] | None = None) -> int:
             cfg["trial"]["duration"] = args.duration
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = args.out or Path("runs") / f"{cfg['name']}-{args.mode}-{stamp}"
+        if (out / "summary.json").exists() and not args.force:
+            raise IlcConfigError("--out", str(out), "already holds a run (summary.json); "
+                                 "choose another directory or pass --force")
+        if args.force:
+            for stale in ("summary.json", "memory", "bags", "report"):
+                _remove(out / stale)
         out.mkdir(parents=True, exist_ok=True)
         print(f"ilc_ros: {cfg['name']} | mode {args.mode} | trials 0..{cfg['trial']['iterations']}"
               f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
@@ -110,6 +118,15 @@ def main(argv: list[str] | None = None) -> int:
 
         make_report(out)
     return code
+
+
+def _remove(path: Path) -> None:
+    import shutil
+
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
 
 
 def _run_offline(cfg: dict[str, Any], out: Path, quiet: bool) -> int:

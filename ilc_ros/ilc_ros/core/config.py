@@ -126,6 +126,22 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "noise_torque_cutoff": Key("float", 5.0, "non-repetitive torque bandwidth [Hz]",
                                    lo=0.0, positive=True),
     },
+    "safety": {
+        "watchdog_timeout": Key("float", 0.02, "realtime: a contribution older than this is "
+                                "dropped; feedback older than this holds the arm [s]",
+                                lo=0.0, positive=True),
+        "hold_kp": Key("vec", [8.0] * 4, "hold: PD + gravity at the held position [N·m/rad]",
+                       lo=0.0),
+        "hold_kd": Key("vec", [0.1] * 4, "hold: derivative gain [N·m·s/rad]", lo=0.0),
+    },
+    "graph": {
+        "step_timeout": Key("float", 10.0, "lockstep: plant waits this long for a command [s]",
+                            lo=0.0, positive=True),
+        "ready_timeout": Key("float", 60.0, "manager waits this long for the nodes [s]",
+                             lo=0.0, positive=True),
+        "realtime_lead": Key("float", 0.5, "realtime: trial starts this long after it is "
+                             "announced [s]", lo=0.0, positive=True),
+    },
     "seed": {"value": Key("int", 0, "seed of every random part (trial k uses (seed, k))")},
 }
 

@@ -24,7 +24,10 @@ from ilc_ros.core.model import RobotModel, resolve_package_uri
 from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
 from ilc_ros.core.trajectory import ReferenceTable, SampledTrajectory, SineTrajectory, Trajectory
 
-__all__ = ["Experiment", "TrialData", "build_model", "build_trajectory", "build_plant"]
+__all__ = [
+    "Experiment", "TrialData", "build_model", "build_trajectory", "build_plant", "build_pd",
+    "build_law", "build_monitor",
+]
 
 
 def build_model(cfg: dict[str, Any]) -> RobotModel:
@@ -70,6 +73,29 @@ def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plan
                     np.asarray(p["noise_torque_std"]), p["noise_torque_cutoff"]),
         seed=cfg["seed"]["value"],
     )
+
+
+def build_pd(cfg: dict[str, Any]) -> PDController:
+    """The PD feedback of ``cfg['controller']``."""
+    c = cfg["controller"]
+    return PDController(np.asarray(c["kp"]), np.asarray(c["kd"]), c["velocity"],
+                        c["velocity_cutoff"])
+
+
+def build_law(cfg: dict[str, Any]) -> LearningLaw:
+    """The learning law of ``cfg['learning']`` at the rate ``cfg['trial']['rate']``."""
+    lc = cfg["learning"]
+    limit = np.asarray(lc["feedforward_limit"])
+    if lc["law"] == "paper":
+        return PaperLaw(lc["gamma"], limit)
+    qf = QFilter(lc["q_cutoff"], float(cfg["trial"]["rate"]), lc["q_order"])
+    return RobustLaw(lc["gamma"], qf, limit)
+
+
+def build_monitor(cfg: dict[str, Any]) -> LearningMonitor:
+    """The learning monitor of ``cfg['learning']``."""
+    lc = cfg["learning"]
+    return LearningMonitor(lc["monitor"], lc["monitor_tolerance"])
 
 
 @dataclass
@@ -157,22 +183,15 @@ class Experiment:
     # -- factories shared with the nodes ----------------------------------------------------
     def make_pd(self) -> PDController:
         """The PD feedback of ``cfg['controller']``."""
-        c = self.cfg["controller"]
-        return PDController(np.asarray(c["kp"]), np.asarray(c["kd"]), c["velocity"],
-                            c["velocity_cutoff"])
+        return build_pd(self.cfg)
 
     def make_law(self) -> LearningLaw:
         """The learning law of ``cfg['learning']``."""
-        lc = self.cfg["learning"]
-        limit = np.asarray(lc["feedforward_limit"])
-        if lc["law"] == "paper":
-            return PaperLaw(lc["gamma"], limit)
-        return RobustLaw(lc["gamma"], QFilter(lc["q_cutoff"], self.rate, lc["q_order"]), limit)
+        return build_law(self.cfg)
 
     def make_monitor(self) -> LearningMonitor:
         """The learning monitor of ``cfg['learning']``."""
-        lc = self.cfg["learning"]
-        return LearningMonitor(lc["monitor"], lc["monitor_tolerance"])
+        return build_monitor(self.cfg)
 
     def make_plant(self) -> Plant:
         """The simulated arm of ``cfg['plant']``."""

@@ -1,0 +1,212 @@
+"""Messages <-> arrays. The only place that knows field layouts; no control math here.
+
+Numeric sequences are moved as ``array.array('d')`` buffers, which rclpy stores without
+a per-element copy, so a node's per-sample cost stays small.
+"""
+
+from __future__ import annotations
+
+import array
+import json
+import math
+import zlib
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from builtin_interfaces.msg import Duration, Time
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
+from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.errors import IlcShapeError, IlcValueError
+from ilc_ros.core.trajectory import ReferenceTable
+
+__all__ = [
+    "NS", "stamp_ns", "ns_time", "JointMap", "JointStateWriter",
+    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg",
+    "array_crc", "event_msg", "parse_event",
+]
+
+NS = 1_000_000_000
+
+
+def stamp_ns(t: Time) -> int:
+    """``builtin_interfaces/Time`` as integer nanoseconds."""
+    return int(t.sec) * NS + int(t.nanosec)
+
+
+def ns_time(ns: int) -> Time:
+    """Integer nanoseconds as ``builtin_interfaces/Time``."""
+    return Time(sec=ns // NS, nanosec=ns % NS)
+
+
+def _buf(x: FloatArray) -> array.array[float]:
+    return array.array("d", np.ascontiguousarray(x, dtype=np.float64).tobytes())
+
+
+class JointMap:
+    """Reorders a message's per-joint values into the configured joint order.
+
+    Parameters
+    ----------
+    joints : sequence of str
+        Configured order.
+
+    Notes
+    -----
+    The permutation is cached per name list, so a publisher that always sends the same
+    names (every ros2_control broadcaster) costs one list comparison per message.
+    """
+
+    def __init__(self, joints: Sequence[str]) -> None:
+        self.joints = list(joints)
+        self._names: list[str] | None = None
+        self._idx: np.ndarray | None = None
+        self._identity = False
+
+    def _update(self, names: Sequence[str]) -> None:
+        names = list(names)
+        missing = [j for j in self.joints if j not in names]
+        if missing:
+            raise IlcShapeError(f"joints {missing} missing from message names {names}")
+        self._names = names
+        self._idx = np.asarray([names.index(j) for j in self.joints], dtype=np.intp)
+        self._identity = names == self.joints
+
+    def take(self, names: Sequence[str], values: Sequence[float], field: str) -> FloatArray:
+        """``values`` (len(names),) as an (n,) array in configured order.
+
+        Raises
+        ------
+        IlcShapeError
+            A configured joint is missing, or ``values`` and ``names`` differ in length.
+        IlcValueError
+            A value is NaN or inf.
+        """
+        if self._names is None or list(names) != self._names:
+            self._update(names)
+        if len(values) != len(names):
+            raise IlcShapeError(f"{field}: {len(values)} values for {len(names)} names")
+        # One float sum catches NaN and inf (and absurd magnitudes that overflow it).
+        if not math.isfinite(sum(values)):
+            raise IlcValueError(f"{field}: non-finite value {list(values)}")
+        arr = np.frombuffer(values, dtype=np.float64) if isinstance(values, array.array) \
+            else np.asarray(values, dtype=np.float64)
+        return arr.copy() if self._identity else arr[self._idx]
+
+
+class JointStateWriter:
+    """Fills one reused JointState per publisher: a sample's cost without allocations.
+
+    ``publish`` serialises the message at once, so reusing it is safe.
+    """
+
+    def __init__(self, names: list[str]) -> None:
+        self.msg = JointState()
+        self.msg.name = names
+        self._stamp = self.msg.header.stamp
+
+    def effort(self, ns: int, effort: FloatArray) -> JointState:
+        """The message stamped ``ns`` with ``effort`` (n,) [N·m]."""
+        self._stamp.sec, self._stamp.nanosec = divmod(ns, NS)
+        self.msg.effort = _buf(effort)
+        return self.msg
+
+    def state(self, ns: int, q: FloatArray, v: FloatArray, effort: FloatArray) -> JointState:
+        """The message stamped ``ns`` with position [rad], velocity [rad/s], effort [N·m]."""
+        self._stamp.sec, self._stamp.nanosec = divmod(ns, NS)
+        self.msg.position = _buf(q)
+        self.msg.velocity = _buf(v)
+        self.msg.effort = _buf(effort)
+        return self.msg
+
+
+def reference_msg(ref: ReferenceTable, joints: list[str], start_ns: int,
+                  period_ns: int) -> JointTrajectory:
+    """The trial's desired trajectory; ``header.stamp`` = trial start."""
+    msg = JointTrajectory()
+    msg.header.stamp = ns_time(start_ns)
+    msg.joint_names = joints
+    pts = []
+    for i in range(ref.q.shape[0]):
+        p = JointTrajectoryPoint()
+        p.positions = _buf(ref.q[i])
+        p.velocities = _buf(ref.qd[i])
+        p.accelerations = _buf(ref.qdd[i])
+        t = i * period_ns
+        p.time_from_start = Duration(sec=t // NS, nanosec=t % NS)
+        pts.append(p)
+    msg.points = pts
+    return msg
+
+
+def reference_from_msg(msg: JointTrajectory, joints: list[str]) -> tuple[int, int, ReferenceTable]:
+    """``(start_ns, period_ns, table)`` from a reference message, in configured joint order.
+
+    Raises
+    ------
+    IlcShapeError, IlcValueError
+        Too few points, uneven time grid, missing joints or non-finite values.
+    """
+    jm = JointMap(joints)
+    n_pts = len(msg.points)
+    if n_pts < 2:
+        raise IlcShapeError(f"reference has {n_pts} points; needs at least 2")
+    tfs = np.array([p.time_from_start.sec * NS + p.time_from_start.nanosec for p in msg.points],
+                   dtype=np.int64)
+    period = int(tfs[1] - tfs[0])
+    if tfs[0] != 0 or period <= 0 or np.any(tfs != np.arange(n_pts) * period):
+        raise IlcValueError("reference points must be on a uniform grid starting at 0")
+    names = list(msg.joint_names)
+    q = np.array([jm.take(names, p.positions, "positions") for p in msg.points])
+    qd = np.array([jm.take(names, p.velocities, "velocities") for p in msg.points])
+    qdd = np.array([jm.take(names, p.accelerations, "accelerations") for p in msg.points])
+    return stamp_ns(msg.header.stamp), period, ReferenceTable(tfs * 1e-9, q, qd, qdd)
+
+
+def feedforward_msg(tau: FloatArray) -> Float64MultiArray:
+    """An (N, n) memory [N·m] as a row-major Float64MultiArray."""
+    arr = np.ascontiguousarray(tau, dtype=np.float64)
+    n_s, n = arr.shape
+    msg = Float64MultiArray()
+    msg.layout.dim = [MultiArrayDimension(label="samples", size=n_s, stride=n_s * n),
+                      MultiArrayDimension(label="joints", size=n, stride=n)]
+    msg.data = _buf(arr)
+    return msg
+
+
+def feedforward_from_msg(msg: Float64MultiArray) -> FloatArray:
+    """Inverse of :func:`feedforward_msg`; raises :class:`IlcShapeError` on a bad layout."""
+    dims = msg.layout.dim
+    if len(dims) != 2:
+        raise IlcShapeError(f"feedforward layout needs 2 dims, got {len(dims)}")
+    n_s, n = int(dims[0].size), int(dims[1].size)
+    data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
+        else np.asarray(msg.data, dtype=np.float64)
+    if data.shape[0] != n_s * n:
+        raise IlcShapeError(f"feedforward holds {data.shape[0]} values, layout {n_s}x{n}")
+    return data.reshape(n_s, n).copy()
+
+
+def array_crc(tau: FloatArray) -> int:
+    """CRC-32 of an array's float64 bytes: names a memory in trial events."""
+    return zlib.crc32(np.ascontiguousarray(tau, dtype=np.float64).tobytes())
+
+
+def event_msg(event: str, trial: int, **fields: Any) -> String:
+    """A trial event (see :mod:`ilc_ros.topics`) as std_msgs/String JSON."""
+    return String(data=json.dumps({"event": event, "trial": trial, **fields}))
+
+
+def parse_event(msg: String) -> dict[str, Any]:
+    """The event dict of a std_msgs/String; ``{"event": "invalid"}`` if it is not one."""
+    try:
+        ev = json.loads(msg.data)
+    except (ValueError, TypeError):
+        return {"event": "invalid", "trial": -1}
+    if not isinstance(ev, dict) or "event" not in ev:
+        return {"event": "invalid", "trial": -1}
+    ev.setdefault("trial", -1)
+    return ev

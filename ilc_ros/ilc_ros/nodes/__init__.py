@@ -1,0 +1,1 @@
+"""rclpy nodes: one class per file; they turn messages into arrays and call the core."""

@@ -1,0 +1,166 @@
+"""What every node shares: QoS, parameters from the config schema, spinning, ``main``.
+
+Parameters are declared from :data:`ilc_ros.core.config.SCHEMA` (name ``section.key``,
+type, default and description from the one table) and the values are validated by the
+same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.executors import ExternalShutdownException
+from rclpy.experimental import EventsExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.task import Future
+
+from ilc_ros.core.config import SCHEMA, validate_config
+from ilc_ros.core.errors import IlcConfigError
+
+__all__ = [
+    "STATE_QOS", "LATCHED_QOS", "EVENT_QOS", "MODES", "IlcNode", "spin_nodes", "node_main",
+]
+
+MODES = ("lockstep", "realtime", "hardware")
+
+#: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
+#: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS).
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+#: Reference and feedforward: the last one is kept for late joiners.
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: Trial events: reliable, deep enough that a burst is not lost.
+EVENT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
+
+_PTYPE = {"float": ParameterType.PARAMETER_DOUBLE, "int": ParameterType.PARAMETER_INTEGER,
+          "str": ParameterType.PARAMETER_STRING, "bool": ParameterType.PARAMETER_BOOL,
+          "vec": ParameterType.PARAMETER_DOUBLE_ARRAY,
+          "vec3": ParameterType.PARAMETER_DOUBLE_ARRAY,
+          "names": ParameterType.PARAMETER_STRING_ARRAY}
+
+
+class IlcNode(Node):
+    """Base of the ilc_ros nodes: config parameters, mode, and an exit code.
+
+    Parameters
+    ----------
+    name : str
+        Node name.
+    sections : sequence of str
+        Config sections this node needs; their keys are declared as parameters.
+    """
+
+    def __init__(self, name: str, sections: Sequence[str], **kwargs: Any) -> None:
+        super().__init__(name, **kwargs)
+        self.exit_code: int | None = None
+        self.mode = str(self.declare_parameter(
+            "mode", "lockstep", ParameterDescriptor(
+                description=f"run mode: one of {MODES}")).value)
+        if self.mode not in MODES:
+            raise IlcConfigError("mode", self.mode, f"expected one of {list(MODES)}")
+        raw: dict[str, Any] = {}
+        for sec in ("robot", *sections):
+            if sec in raw:
+                continue
+            raw[sec] = {}
+            for key, spec in SCHEMA[sec].items():
+                desc = ParameterDescriptor(description=spec.doc, type=_PTYPE[spec.kind])
+                value = self.declare_parameter(f"{sec}.{key}", spec.default, desc).value
+                raw[sec][key] = list(value) if spec.kind in ("vec", "vec3", "names") else value
+        if "seed" in raw:
+            raw["seed"] = raw["seed"]["value"]
+        self.cfg = validate_config(raw)
+        self.joints: list[str] = list(self.cfg["robot"]["joints"])
+
+    def next_deadline(self) -> float | None:
+        """Wall time (``time.perf_counter``) of this node's next paced action, if any."""
+        return None
+
+    def on_deadline(self) -> None:
+        """Run the paced action due at :meth:`next_deadline`."""
+
+    def finish(self, code: int) -> None:
+        """Ask the spin loop to stop with exit code ``code``."""
+        if self.exit_code is None:
+            self.exit_code = code
+
+
+def spin_nodes(nodes: Sequence[IlcNode]) -> int:
+    """Spin ``nodes`` on one EventsExecutor until every node has finished.
+
+    ``EventsExecutor.spin()`` is broken in this rclpy wheel (it busy-loops and dispatches
+    nothing). Without paced nodes this loop calls ``spin_until_future_complete`` on a
+    future that never completes, in 0.1 s slices; with one (the real-time plant) it
+    calls ``spin_once`` with a timeout up to the next deadline and busy-waits the last
+    0.2 ms, which is how the plant keeps a 1 kHz period.
+
+    Returns
+    -------
+    int
+        The largest exit code of the nodes.
+    """
+    ex = EventsExecutor()
+    for n in nodes:
+        ex.add_node(n)
+    never = Future()
+    try:
+        while rclpy.ok() and any(n.exit_code is None for n in nodes):
+            deadlines = [(d, n) for n in nodes if (d := n.next_deadline()) is not None]
+            if not deadlines:
+                # Dispatches every event for 0.1 s inside the C++ loop: no per-callback
+                # Python loop overhead (measured ~20 % of a lockstep step).
+                ex.spin_until_future_complete(never, timeout_sec=0.1)
+                continue
+            due, node = min(deadlines, key=lambda x: x[0])
+            rem = due - time.perf_counter()
+            if rem > 3e-4:
+                ex.spin_once(timeout_sec=min(rem - 2e-4, 0.05))
+                continue
+            while time.perf_counter() < due:
+                pass
+            node.on_deadline()
+    finally:
+        for n in nodes:
+            ex.remove_node(n)
+        ex.shutdown()
+    return max((n.exit_code or 0) for n in nodes)
+
+
+def node_main(factory: Callable[[], IlcNode], args: list[str] | None = None) -> int:
+    """The Jazzy ``main()`` idiom for one node; returns the process exit code.
+
+    A bad parameter (:class:`IlcConfigError`) is logged as one line naming it, and the
+    process exits with 2.
+    """
+    rclpy.init(args=args)
+    node: IlcNode | None = None
+    code = 0
+    try:
+        node = factory()
+        code = spin_nodes([node])
+    except IlcConfigError as exc:
+        rclpy.logging.get_logger("ilc_ros").fatal(f"bad parameter {exc}")
+        code = 2
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = 0
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def run(factory: Callable[[], IlcNode]) -> None:
+    """``sys.exit(node_main(factory))``: what each node file's ``main`` does."""
+    sys.exit(node_main(factory))

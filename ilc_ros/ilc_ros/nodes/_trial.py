@@ -1,0 +1,63 @@
+"""Trial bookkeeping shared by the controller nodes: which trial, which grid, which sample."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.trajectory import ReferenceTable
+
+__all__ = ["TrialClock"]
+
+
+@dataclass
+class TrialClock:
+    """Maps a sample stamp to the trial's time grid.
+
+    Attributes
+    ----------
+    trial : int
+    start_ns : int
+        Stamp of sample 0.
+    period_ns : int
+        Grid spacing.
+    ref : ReferenceTable
+        Desired trajectory on the grid (N, n).
+    """
+
+    trial: int
+    start_ns: int
+    period_ns: int
+    ref: ReferenceTable
+
+    @property
+    def n_samples(self) -> int:
+        """Samples on the grid, N."""
+        return int(self.ref.q.shape[0])
+
+    def locate(self, ns: int) -> tuple[int, float] | None:
+        """``(i, frac)`` for a stamp: sample ``i`` plus ``frac`` of a period, or None outside.
+
+        On the grid (lockstep, or hardware at the configured rate) ``frac`` is 0 and the
+        tables are used row by row, bit-identically to the offline loop; between grid
+        points (hardware at another rate) callers interpolate.
+        """
+        dt = ns - self.start_ns
+        if dt < 0:
+            return None
+        i, rem = divmod(dt, self.period_ns)
+        if i >= self.n_samples or (i == self.n_samples - 1 and rem):
+            return None
+        return int(i), rem / self.period_ns
+
+    def row(self, table: FloatArray, i: int, frac: float) -> FloatArray:
+        """Row ``i`` of ``table`` (N, n), linearly interpolated ``frac`` towards ``i + 1``."""
+        if frac == 0.0:
+            return np.asarray(table[i])
+        return np.asarray(table[i] + frac * (table[i + 1] - table[i]))
+
+    def time(self, ns: int) -> float:
+        """Trial time of a stamp [s], as the offline loop forms it."""
+        return (ns - self.start_ns) * 1e-9

@@ -1,0 +1,163 @@
+"""Learned-feedforward node (paper eq. 8 or the robust law).
+
+Plays the memory the manager sent on ``/ilc/feedforward`` sample by sample on
+``/ilc/effort/learning``, records the feedback on ``/ilc/effort/feedback``, and when
+the manager ends the trial applies the learning law and publishes the result on
+``/ilc/feedforward_next``. The manager owns the memory (stores it, rolls it back).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import (
+    JointMap,
+    JointStateWriter,
+    array_crc,
+    event_msg,
+    feedforward_from_msg,
+    feedforward_msg,
+    parse_event,
+    reference_from_msg,
+    stamp_ns,
+)
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.errors import IlcError
+from ilc_ros.core.experiment import build_law
+from ilc_ros.core.filters import fill_gaps
+from ilc_ros.core.learning import LearningLaw
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._trial import TrialClock
+
+#: After the end event, wait this long [s] for feedback samples still in flight.
+STRAGGLER_WAIT = 2.0
+
+
+class IlcControllerNode(IlcNode):
+    """Feedforward ``tau_ilc`` and the update of ``learning.*``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("ilc_controller", ["learning", "trial"], **kwargs)
+        self.law: LearningLaw = build_law(self.cfg)
+        self.jmap = JointMap(self.joints)
+        self.trial: TrialClock | None = None
+        self.memory: FloatArray | None = None
+        self.fb: FloatArray | None = None
+        self.pending: dict[str, object] | None = None
+        self.ending: tuple[int, float] | None = None
+        self.ref_msg: JointTrajectory | None = None
+        self.ff_msg: Float64MultiArray | None = None
+        self.out = JointStateWriter(self.joints)
+        self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
+        self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
+                                              LATCHED_QOS)
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
+                                 LATCHED_QOS)
+        self.create_subscription(Float64MultiArray, topics.FEEDFORWARD, self.on_feedforward,
+                                 LATCHED_QOS)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.create_subscription(JointState, topics.EFFORT_FB, self.on_feedback, STATE_QOS)
+        self.create_timer(0.05, self._check_end, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_reference(self, msg: JointTrajectory) -> None:
+        self.ref_msg = msg
+        self._try_ready()
+
+    def on_feedforward(self, msg: Float64MultiArray) -> None:
+        self.ff_msg = msg
+        self._try_ready()
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        kind = ev["event"]
+        if kind == "prepare":
+            self.pending = ev
+            self._try_ready()
+        elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
+            if ev.get("status") != "aborted":
+                self.ending = (self.trial.trial, time.monotonic())
+                self._check_end()
+        elif kind == "shutdown":
+            self.finish(0)
+
+    def _try_ready(self) -> None:
+        ev, ref_msg, ff_msg = self.pending, self.ref_msg, self.ff_msg
+        if ev is None or ref_msg is None or ff_msg is None:
+            return
+        if stamp_ns(ref_msg.header.stamp) != ev["start_ns"]:
+            return
+        try:
+            memory = feedforward_from_msg(ff_msg)
+            if array_crc(memory) != ev["feedforward_crc"]:
+                return  # an older memory; the one announced is still on its way
+            start, period, ref = reference_from_msg(ref_msg, self.joints)
+            if memory.shape != ref.q.shape:
+                raise IlcError(f"feedforward {memory.shape} does not fit the grid {ref.q.shape}")
+        except IlcError as exc:
+            self.get_logger().error(f"bad input for trial {ev['trial']}: {exc}")
+            return
+        self.trial = TrialClock(int(ev["trial"]), start, period, ref)  # type: ignore[arg-type]
+        self.memory = memory
+        self.fb = np.full_like(memory, np.nan)
+        self.pending = None
+        self.ending = None
+        self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
+
+    def on_state(self, msg: JointState) -> None:
+        tr, mem = self.trial, self.memory
+        if tr is None or mem is None:
+            return
+        ns = stamp_ns(msg.header.stamp)
+        loc = tr.locate(ns)
+        if loc is not None:
+            self.pub.publish(self.out.effort(ns, tr.row(mem, *loc)))
+
+    def on_feedback(self, msg: JointState) -> None:
+        tr, fb = self.trial, self.fb
+        if tr is None or fb is None:
+            return
+        loc = tr.locate(stamp_ns(msg.header.stamp))
+        if loc is None:
+            return
+        try:
+            i = loc[0] + (1 if loc[1] >= 0.5 else 0)  # off-grid rate: nearest grid sample
+            fb[min(i, fb.shape[0] - 1)] = self.jmap.take(msg.name, msg.effort, "effort")
+        except IlcError as exc:
+            self.get_logger().warn(f"rejected feedback: {exc}", throttle_duration_sec=1.0)
+        if self.ending is not None and not np.isnan(fb[-1, 0]):
+            self._check_end()
+
+    def _check_end(self) -> None:
+        if self.ending is None or self.fb is None or self.memory is None:
+            return
+        trial, since = self.ending
+        complete = not np.isnan(self.fb).any()
+        waited = time.monotonic() - since
+        if not complete and waited < STRAGGLER_WAIT:
+            return
+        self.ending = None
+        try:
+            fb, missing = fill_gaps(self.fb)
+            nxt = self.law.update(self.memory, fb)
+        except IlcError as exc:
+            self.get_logger().error(f"trial {trial}: no update: {exc}")
+            self.events.publish(event_msg("abort", trial, reason=f"ilc update: {exc}"))
+            return
+        if missing:
+            self.get_logger().warn(f"trial {trial}: {missing} feedback samples interpolated")
+        self.next_pub.publish(feedforward_msg(nxt))
+        self.events.publish(event_msg("learned", trial, crc=array_crc(nxt), missing=missing))
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros ilc_controller_node``."""
+    run(IlcControllerNode)

@@ -1,0 +1,240 @@
+"""Iteration manager: runs trials 0..N, scores them, owns and stores the ILC memory.
+
+Per trial k: publish the reference (stamp = trial start) and the memory to play, announce
+``prepare`` until the controllers are ``ready``, reset the plant, ``start``, collect the
+true (sim) or measured (hardware) positions, ``end`` with the RMSE, let the monitor
+decide, take the ILC node's update from ``/ilc/feedforward_next``, store everything under
+``manager.out_dir`` (atomically) and go on. Nothing here computes control: the RMSE,
+monitor and reference come from the core.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import (
+    NS,
+    JointMap,
+    array_crc,
+    event_msg,
+    feedforward_from_msg,
+    feedforward_msg,
+    ns_time,
+    parse_event,
+    reference_msg,
+    stamp_ns,
+)
+from ilc_ros.core.config import SCHEMA
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.metrics import max_abs_error, rmse
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.summary import RunSummary, save_memory
+
+CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
+RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
+
+
+class IterationManagerNode(IlcNode):
+    """The experiment of every config section, written to ``manager.out_dir``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("iteration_manager", [s for s in SCHEMA if s != "robot"], **kwargs)
+        out = self.declare_parameter("manager.out_dir", "", ParameterDescriptor(
+            description="run directory: summary.json, memory/ (required)")).value
+        if not out:
+            raise IlcConfigError("manager.out_dir", out, "a run directory is required")
+        self.wait_recorder = bool(self.declare_parameter(
+            "manager.wait_recorder", False, ParameterDescriptor(
+                description="wait for the recorder's 'recorded' event after each trial")).value)
+        self.out = Path(str(out))
+        self.cfg["config_dir"] = str(Path.cwd())
+        self.exp = Experiment(self.cfg)
+        self.iterations = int(self.cfg["trial"]["iterations"])
+        self.monitor = self.exp.make_monitor()
+        self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
+                                  iterations=self.iterations)
+        self.ref_msg = reference_msg(self.exp.ref, self.joints, 0, self.exp.period_ns)
+        self.memory = self.exp.zero_memory()
+        self.best_memory = self.memory
+        self.learned: np.ndarray | None = None
+        self.k = 0
+        self.state = "idle"
+        self.since = time.monotonic()
+        self.last_send = 0.0
+        self.ready: set[str] = set()
+        self.start_ns = 0
+        self.q = np.full_like(self.memory, np.nan)
+        self.t_wall = 0.0
+        self.rt_stats: dict[str, float] = {}
+        self.jmap = JointMap(self.joints)
+        self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
+        self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_subscription(Float64MultiArray, topics.FEEDFORWARD_NEXT, self.on_next,
+                                 LATCHED_QOS)
+        score = topics.JOINT_STATES if self.mode == "hardware" else topics.TRUE_JOINT_STATES
+        self.create_subscription(JointState, score, self.on_sample, STATE_QOS)
+        self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
+        self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
+                               f"run directory {self.out}")
+
+    # -- state machine --------------------------------------------------------------------
+    def goto(self, state: str) -> None:
+        self.state, self.since, self.last_send = state, time.monotonic(), 0.0
+
+    def tick(self) -> None:
+        now = time.monotonic()
+        if self.state == "idle":
+            self.prepare()
+        elif self.state == "preparing":
+            if self.ready >= set(CONTROLLERS):
+                self.reset_plant() if self.mode != "hardware" else self.start()
+            elif now - self.since > self.cfg["graph"]["ready_timeout"]:
+                missing = sorted(set(CONTROLLERS) - self.ready)
+                self.fail(f"trial {self.k}: no 'ready' from {missing} within "
+                          f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
+            elif now - self.last_send > RESEND:
+                self.send("prepare", start_ns=self.start_ns, n_samples=self.exp.n_samples,
+                          feedforward_crc=array_crc(self.memory))
+        elif self.state == "running" and now - self.last_send > RESEND and \
+                np.isnan(self.q[0, 0]):
+            self.send("start", start_ns=self.start_ns)
+        elif self.state == "learning" and now - self.last_send > 3 * RESEND:
+            self.send("end", status="learning", resend=True)
+        elif self.state == "closing" and now - self.since > 0.5:
+            self.finish(0)
+
+    def send(self, event: str, **fields: object) -> None:
+        self.events.publish(event_msg(event, self.k, **fields))
+        self.last_send = time.monotonic()
+
+    def prepare(self) -> None:
+        if self.mode == "realtime":
+            self.start_ns = time.time_ns() + round(self.cfg["graph"]["realtime_lead"] * NS)
+        else:  # a fresh whole second of simulated time, 1 s after the previous trial
+            end = self.start_ns + self.exp.n_samples * self.exp.period_ns
+            self.start_ns = (math.ceil(end / NS) + 1) * NS
+        self.ref_msg.header.stamp = ns_time(self.start_ns)
+        save_memory(self.out, self.k, self.memory)
+        self.ref_pub.publish(self.ref_msg)
+        self.ff_pub.publish(feedforward_msg(self.memory))
+        self.ready.clear()
+        self.q[:] = np.nan
+        self.learned = None
+        self.goto("preparing")
+
+    def reset_plant(self) -> None:
+        if not self.reset_cli.service_is_ready():
+            return
+        self.goto("resetting")
+        self.reset_cli.call_async(Trigger.Request()).add_done_callback(self.on_reset_done)
+
+    def on_reset_done(self, fut: object) -> None:
+        resp = fut.result()  # type: ignore[attr-defined]
+        if resp is None or not resp.success:
+            self.get_logger().warn(f"plant reset refused: {getattr(resp, 'message', '')}")
+            self.goto("preparing")
+            return
+        self.start()
+
+    def start(self) -> None:
+        self.t_wall = time.perf_counter()
+        self.goto("running")
+        self.send("start", start_ns=self.start_ns)
+
+    def on_sample(self, msg: JointState) -> None:
+        if self.state != "running":
+            return
+        i, rem = divmod(stamp_ns(msg.header.stamp) - self.start_ns, self.exp.period_ns)
+        if rem or not 0 <= i < self.exp.n_samples:
+            return
+        try:
+            self.q[i] = self.jmap.take(msg.name, msg.position, "position")
+        except IlcError as exc:
+            self.get_logger().warn(f"rejected sample: {exc}", throttle_duration_sec=1.0)
+        if self.mode == "hardware" and i == self.exp.n_samples - 1:
+            self.end_trial("done")
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        kind = ev["event"]
+        if kind == "ready" and ev["trial"] == self.k and self.state == "preparing":
+            self.ready.add(str(ev.get("node", "")))
+        elif kind == "plant_done" and ev["trial"] == self.k and self.state == "running":
+            self.rt_stats = {k: v for k, v in ev.items() if k not in ("event", "trial", "status")}
+            self.end_trial("done")
+        elif kind == "recorded" and ev["trial"] == self.k and self.state == "recording":
+            self.next_trial()
+
+    def end_trial(self, how: str) -> None:
+        got = ~np.isnan(self.q[:, 0])
+        if not got.any():
+            self.fail(f"trial {self.k}: no samples were received")
+            return
+        r = rmse(self.exp.ref.q[got], self.q[got])
+        self.decision = self.monitor.observe(self.k, r)
+        if self.monitor.best_trial == self.k:
+            self.best_memory = self.memory
+        self.summary.add_trial(
+            self.k, r, self.decision.status, max_error=max_abs_error(self.exp.ref.q[got],
+                                                                     self.q[got]),
+            samples=int(got.sum()), wall_s=round(time.perf_counter() - self.t_wall, 3),
+            **self.rt_stats)
+        self.get_logger().info(f"trial {self.k}/{self.iterations} rmse "
+                               f"{np.array2string(r, precision=5)} rad {self.decision.status}")
+        self.goto("learning")
+        self.send("end", status=self.decision.status, rmse=r.tolist(), samples=int(got.sum()))
+
+    def on_next(self, msg: Float64MultiArray) -> None:
+        if self.state != "learning":
+            return
+        try:
+            nxt = feedforward_from_msg(msg)
+        except IlcError as exc:
+            self.fail(f"bad /ilc/feedforward_next: {exc}")
+            return
+        if nxt.shape != self.memory.shape:
+            return
+        if self.decision.learn:
+            self.memory = nxt
+        elif self.decision.use_best:
+            self.memory = self.best_memory
+        if self.wait_recorder:
+            self.goto("recording")
+        else:
+            self.next_trial()
+
+    def next_trial(self) -> None:
+        if self.k >= self.iterations:
+            self.summary.write(finished=True)
+            self.send("shutdown")
+            self.goto("closing")
+            return
+        self.k += 1
+        self.goto("idle")
+
+    def fail(self, reason: str) -> None:
+        self.get_logger().fatal(reason)
+        self.summary.write(finished=False, error=reason)
+        self.send("abort", reason=reason)
+        self.send("shutdown")
+        self.finish(1)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros iteration_manager_node``."""
+    run(IterationManagerNode)

@@ -1,0 +1,98 @@
+"""PD feedback node: ``tau_pd = Kp e + Kd ė`` (paper eqs. 5-7) for every joint-state sample.
+
+Subscribes ``/joint_states`` and ``/ilc/reference``; publishes ``/ilc/effort/feedback``
+stamped with the sample it answers. This is the critical path: plant -> PD -> mixer.
+"""
+
+from __future__ import annotations
+
+from sensor_msgs.msg import JointState
+from std_msgs.msg import String
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import (
+    JointMap,
+    JointStateWriter,
+    event_msg,
+    parse_event,
+    reference_from_msg,
+    stamp_ns,
+)
+from ilc_ros.core.errors import IlcError
+from ilc_ros.core.experiment import build_pd
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._trial import TrialClock
+
+
+class PdControllerNode(IlcNode):
+    """The PD feedback of ``controller.*``; see :class:`ilc_ros.core.controllers.PDController`."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("pd_controller", ["controller"], **kwargs)
+        self.pd = build_pd(self.cfg)
+        self.jmap = JointMap(self.joints)
+        self.trial: TrialClock | None = None
+        self.pending: dict[str, object] | None = None
+        self.rejected = 0
+        self.out = JointStateWriter(self.joints)
+        self.pub = self.create_publisher(JointState, topics.EFFORT_FB, STATE_QOS)
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
+                                 LATCHED_QOS)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.ref_msg: JointTrajectory | None = None
+
+    def on_reference(self, msg: JointTrajectory) -> None:
+        self.ref_msg = msg
+        self._try_ready()
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        if ev["event"] == "prepare":
+            self.pending = ev
+            self._try_ready()
+        elif ev["event"] == "shutdown":
+            self.finish(0)
+
+    def _try_ready(self) -> None:
+        ev, msg = self.pending, self.ref_msg
+        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
+            return
+        try:
+            start, period, ref = reference_from_msg(msg, self.joints)
+        except IlcError as exc:
+            self.get_logger().error(f"bad reference for trial {ev['trial']}: {exc}")
+            return
+        self.trial = TrialClock(int(ev["trial"]), start, period, ref)  # type: ignore[arg-type]
+        self.pd.reset(ref.qd[0])
+        self.pending = None
+        self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
+
+    def on_state(self, msg: JointState) -> None:
+        tr = self.trial
+        if tr is None:
+            return
+        ns = stamp_ns(msg.header.stamp)
+        loc = tr.locate(ns)
+        if loc is None:
+            return
+        try:
+            q = self.jmap.take(msg.name, msg.position, "position")
+            v = self.jmap.take(msg.name, msg.velocity, "velocity") \
+                if self.pd.velocity == "measured" else q
+            i, frac = loc
+            tau = self.pd.command(tr.row(tr.ref.q, i, frac), tr.row(tr.ref.qd, i, frac), q, v,
+                                  tr.time(ns))
+        except IlcError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected /joint_states at {ns} ns: {exc} "
+                                   f"({self.rejected} so far)", throttle_duration_sec=1.0)
+            return
+        self.pub.publish(self.out.effort(ns, tau))
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros pd_controller_node``."""
+    run(PdControllerNode)

@@ -1,0 +1,213 @@
+"""Simulated arm: the core plant behind ``/joint_states`` and ``/effort_controller/commands``.
+
+lockstep
+    Publishes ``/clock`` and sample ``i``, then integrates only once the command for
+    sample ``i`` has arrived (the mixer sends exactly one per sample); no command
+    within ``graph.step_timeout`` is a fatal error.
+realtime
+    A 1 kHz wall-clock loop: each tick integrates the last period with the latest
+    command (zero-order hold) and publishes the next sample; it measures how many
+    commands arrived in time and the period jitter.
+
+The reset service ``/sim_plant/reset`` (std_srvs/Trigger) puts the arm at the trial's
+q_d(0), q̇_d(0) (assumption A2). ``/sim/true_joint_states`` carries the true state,
+which the manager scores.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from std_srvs.srv import Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import (
+    NS,
+    JointStateWriter,
+    event_msg,
+    parse_event,
+    reference_from_msg,
+    stamp_ns,
+)
+from ilc_ros.core.checks import FloatArray, as_vector
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.experiment import build_model, build_plant
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+
+
+class SimPlantNode(IlcNode):
+    """The plant of ``plant.*`` at ``trial.rate``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("sim_plant", ["plant", "trial", "graph", "seed"], **kwargs)
+        if self.mode == "hardware":
+            raise IlcConfigError("mode", self.mode, "sim_plant_node has no place in hardware mode")
+        self.cfg["config_dir"] = str(Path.cwd())
+        self.period_ns = round(1e9 / self.cfg["trial"]["rate"])
+        self.plant = build_plant(self.cfg, build_model(self.cfg), self.period_ns * 1e-9)
+        self.step_timeout = float(self.cfg["graph"]["step_timeout"])
+        self.ref_msg: JointTrajectory | None = None
+        self.prepared: dict[str, object] | None = None
+        self.trial = -1
+        self.start_ns = 0
+        self.n_samples = 0
+        self.i = -1  # sample published last; -1 when no trial runs
+        self.waiting_since: float | None = None
+        self.latest_cmd: FloatArray | None = None
+        self.deadline: float | None = None
+        self.rejected = 0
+        self.pub_wall: list[float] = []
+        self.answered: dict[int, float] = {}
+        self.on_time = 0
+        self.js_out, self.true_out = JointStateWriter(self.joints), JointStateWriter(self.joints)
+        self.clock = ClockMsg()
+        self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
+        self.true_pub = self.create_publisher(JointState, topics.TRUE_JOINT_STATES, STATE_QOS)
+        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS)
+        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
+                                 LATCHED_QOS)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
+        if self.mode == "realtime":  # stamped commands, to time each sample's answer
+            self.create_subscription(JointState, topics.EFFORT_TOTAL, self.on_total, STATE_QOS)
+        self.create_timer(0.2, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def on_reference(self, msg: JointTrajectory) -> None:
+        self.ref_msg = msg
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        if ev["event"] == "prepare":
+            self.prepared = ev
+        elif ev["event"] == "start" and ev["trial"] == self.trial and self.i == -1 \
+                and self.deadline is None:
+            self.start_trial()
+        elif ev["event"] == "abort":
+            self.end_trial("aborted")
+        elif ev["event"] == "shutdown":
+            self.finish(0)
+
+    def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
+        ev, msg = self.prepared, self.ref_msg
+        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
+            resp.success, resp.message = False, "no reference for the prepared trial yet"
+            return resp
+        try:
+            start, _, ref = reference_from_msg(msg, self.joints)
+        except IlcError as exc:
+            resp.success, resp.message = False, f"bad reference: {exc}"
+            return resp
+        self.trial, self.start_ns, self.n_samples = int(ev["trial"]), start, ref.q.shape[0]  # type: ignore[call-overload]
+        self.plant.reset(ref.q[0], ref.qd[0], self.trial)
+        self.i, self.latest_cmd, self.waiting_since = -1, None, None
+        resp.success, resp.message = True, f"trial {self.trial} reset at q_d(0)"
+        return resp
+
+    def start_trial(self) -> None:
+        self.pub_wall, self.answered, self.on_time = [], {}, 0
+        if self.mode == "lockstep":
+            self.publish_sample(0)
+        else:
+            lead = (self.start_ns - time.time_ns()) * 1e-9
+            self.deadline = time.perf_counter() + max(lead, 0.0)
+
+    def publish_sample(self, i: int) -> None:
+        ns = self.start_ns + i * self.period_ns
+        p = self.plant
+        q_m, v_m = p.measure()
+        self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
+        self.clock_pub.publish(self.clock)
+        self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
+        self.true_pub.publish(self.true_out.state(ns, p.q, p.v, p.last_effort))
+        self.i = i
+        if self.mode == "lockstep":
+            self.waiting_since = time.monotonic()
+        else:
+            self.pub_wall.append(time.perf_counter())
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        try:
+            tau = as_vector(np.frombuffer(msg.data, dtype=np.float64)
+                            if not isinstance(msg.data, list) else msg.data,
+                            len(self.joints), "command")
+        except IlcError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected command: {exc} ({self.rejected} so far)",
+                                   throttle_duration_sec=1.0)
+            return
+        if self.mode != "lockstep":
+            self.latest_cmd = tau
+            return
+        if self.waiting_since is None:
+            return  # a command for no pending sample (e.g. between trials)
+        self.waiting_since = None
+        self.step(tau)
+
+    def on_total(self, msg: JointState) -> None:
+        if self.mode != "lockstep" and self.i >= 0:
+            self.answered[stamp_ns(msg.header.stamp)] = time.perf_counter()
+
+    def step(self, tau: FloatArray) -> None:
+        try:
+            self.plant.step(tau)
+        except IlcError as exc:
+            self.get_logger().fatal(f"trial {self.trial} sample {self.i}: {exc}")
+            self.finish(1)
+            return
+        if self.i + 1 < self.n_samples:
+            self.publish_sample(self.i + 1)
+        else:
+            self.end_trial("done")
+
+    def end_trial(self, status: str) -> None:
+        if self.i < 0:
+            return
+        stats: dict[str, float] = {}
+        if self.mode == "realtime" and len(self.pub_wall) > 2:
+            period = self.period_ns * 1e-9
+            jitter = np.abs(np.diff(self.pub_wall) - period) * 1e3
+            stats = {"on_time_fraction": self.on_time / max(len(self.pub_wall) - 1, 1),
+                     "jitter_p99_ms": float(np.percentile(jitter, 99)),
+                     "jitter_max_ms": float(jitter.max())}
+        self.i, self.deadline, self.waiting_since = -1, None, None
+        self.events.publish(event_msg("plant_done", self.trial, status=status, **stats))
+
+    # -- real time ------------------------------------------------------------------------
+    def next_deadline(self) -> float | None:
+        return self.deadline
+
+    def on_deadline(self) -> None:
+        if self.deadline is None:
+            return
+        self.deadline += self.period_ns * 1e-9
+        if self.i < 0:
+            self.publish_sample(0)
+            return
+        prev_ns = self.start_ns + self.i * self.period_ns
+        if prev_ns in self.answered:
+            self.on_time += 1
+        zero = np.zeros(len(self.joints))
+        self.step(self.latest_cmd if self.latest_cmd is not None else zero)
+
+    def check_timeout(self) -> None:
+        since = self.waiting_since
+        if since is not None and time.monotonic() - since > self.step_timeout:
+            self.get_logger().fatal(
+                f"lockstep: no command for trial {self.trial} sample {self.i} "
+                f"(t = {self.i * self.period_ns * 1e-9:.3f} s) within "
+                f"graph.step_timeout = {self.step_timeout:g} s; is the mixer running?")
+            self.finish(1)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros sim_plant_node``."""
+    run(SimPlantNode)

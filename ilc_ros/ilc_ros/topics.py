@@ -1,0 +1,58 @@
+"""The topic contract (ARCHITECTURE §2): names, types and trial-event schema.
+
+No ROS import here: the recorder, the report and the tests read these names too.
+
+Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON object,
+``{"event": <kind>, "trial": <k>, ...}``. Kinds:
+
+``ready``      a node has the reference (and feedforward) of trial k; field ``node``
+``start``      the manager starts trial k; fields ``start_ns``, ``n_samples``
+``end``        trial k is over; fields ``status``, ``rmse`` (rad), ``samples``
+``recorded``   the recorder closed trial k's bag; field ``path``
+``abort``      trial k is aborted; field ``reason``
+``shutdown``   the experiment is over; every node exits
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "JOINT_STATES", "TRUE_JOINT_STATES", "CLOCK", "COMMANDS", "REFERENCE",
+    "EFFORT_ID", "EFFORT_FB", "EFFORT_ILC", "EFFORT_TOTAL", "EVENTS",
+    "FEEDFORWARD", "FEEDFORWARD_NEXT", "RESET_SERVICE", "TOPIC_TYPES", "RECORDED_TOPICS",
+    "LATCHED_TOPICS",
+]
+
+JOINT_STATES = "/joint_states"
+TRUE_JOINT_STATES = "/sim/true_joint_states"  # sim only: the plant's true state
+CLOCK = "/clock"
+COMMANDS = "/effort_controller/commands"
+REFERENCE = "/ilc/reference"
+EFFORT_ID = "/ilc/effort/inverse_dynamics"
+EFFORT_FB = "/ilc/effort/feedback"
+EFFORT_ILC = "/ilc/effort/learning"
+EFFORT_TOTAL = "/ilc/effort/total"  # the mixer's command, stamped with its sample
+EVENTS = "/ilc/trial_events"
+FEEDFORWARD = "/ilc/feedforward"  # memory the ILC node plays in the next trial (N, n)
+FEEDFORWARD_NEXT = "/ilc/feedforward_next"  # memory the law computed after a trial
+RESET_SERVICE = "/sim_plant/reset"
+
+#: topic -> ROS type name, as rosbag2 writes it
+TOPIC_TYPES: dict[str, str] = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    TRUE_JOINT_STATES: "sensor_msgs/msg/JointState",
+    CLOCK: "rosgraph_msgs/msg/Clock",
+    COMMANDS: "std_msgs/msg/Float64MultiArray",
+    REFERENCE: "trajectory_msgs/msg/JointTrajectory",
+    EFFORT_ID: "sensor_msgs/msg/JointState",
+    EFFORT_FB: "sensor_msgs/msg/JointState",
+    EFFORT_ILC: "sensor_msgs/msg/JointState",
+    EFFORT_TOTAL: "sensor_msgs/msg/JointState",
+    EVENTS: "std_msgs/msg/String",
+    FEEDFORWARD: "std_msgs/msg/Float64MultiArray",
+    FEEDFORWARD_NEXT: "std_msgs/msg/Float64MultiArray",
+}
+
+#: published transient-local (late joiners get the last one)
+LATCHED_TOPICS = (REFERENCE, FEEDFORWARD, FEEDFORWARD_NEXT)
+
+RECORDED_TOPICS = tuple(TOPIC_TYPES)
