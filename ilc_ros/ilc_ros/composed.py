@@ -26,8 +26,10 @@ def _classes(mode: str) -> list[type[IlcNode]]:
     from ilc_ros.nodes.pd_controller_node import PdControllerNode
     from ilc_ros.nodes.sim_plant_node import SimPlantNode
 
-    out: list[type[IlcNode]] = [IdControllerNode, PdControllerNode, IlcControllerNode,
-                                EffortMixerNode]
+    # PD and the mixer first: a sample reaches their subscriptions first, and they are
+    # the critical path (the feedforward nodes answer one sample ahead).
+    out: list[type[IlcNode]] = [PdControllerNode, EffortMixerNode, IdControllerNode,
+                                IlcControllerNode]
     if mode != "hardware":
         out.append(SimPlantNode)
     return [*out, IterationManagerNode]

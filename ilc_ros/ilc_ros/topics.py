@@ -7,7 +7,10 @@ Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON ob
 
 ``ready``      a node has the reference (and feedforward) of trial k; field ``node``
 ``start``      the manager starts trial k; fields ``start_ns``, ``n_samples``
+``plant_done`` the simulated plant ran trial k's last sample; real-time timing fields
 ``end``        trial k is over; fields ``status``, ``rmse`` (rad), ``samples``
+``learned``    the ILC node published the law's update after trial k; field ``crc``
+``fault``      the mixer's watchdog dropped a contributor; fields ``source``, ``reason``
 ``recorded``   the recorder closed trial k's bag; field ``path``
 ``abort``      trial k is aborted; field ``reason``
 ``shutdown``   the experiment is over; every node exits
@@ -16,7 +19,7 @@ Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON ob
 from __future__ import annotations
 
 __all__ = [
-    "JOINT_STATES", "TRUE_JOINT_STATES", "CLOCK", "COMMANDS", "REFERENCE",
+    "JOINT_STATES", "TRUE_JOINT_STATES", "TRUE_TRAJECTORY", "CLOCK", "COMMANDS", "REFERENCE",
     "EFFORT_ID", "EFFORT_FB", "EFFORT_ILC", "EFFORT_TOTAL", "EVENTS",
     "FEEDFORWARD", "FEEDFORWARD_NEXT", "RESET_SERVICE", "TOPIC_TYPES", "RECORDED_TOPICS",
     "LATCHED_TOPICS",
@@ -24,6 +27,7 @@ __all__ = [
 
 JOINT_STATES = "/joint_states"
 TRUE_JOINT_STATES = "/sim/true_joint_states"  # sim only: the plant's true state
+TRUE_TRAJECTORY = "/sim/true_trajectory"  # sim only: a trial's true positions (N, n), at its end
 CLOCK = "/clock"
 COMMANDS = "/effort_controller/commands"
 REFERENCE = "/ilc/reference"
@@ -40,6 +44,7 @@ RESET_SERVICE = "/sim_plant/reset"
 TOPIC_TYPES: dict[str, str] = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
     TRUE_JOINT_STATES: "sensor_msgs/msg/JointState",
+    TRUE_TRAJECTORY: "std_msgs/msg/Float64MultiArray",
     CLOCK: "rosgraph_msgs/msg/Clock",
     COMMANDS: "std_msgs/msg/Float64MultiArray",
     REFERENCE: "trajectory_msgs/msg/JointTrajectory",

@@ -14,6 +14,7 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
@@ -76,7 +77,12 @@ class IlcNode(Node):
             raw[sec] = {}
             for key, spec in SCHEMA[sec].items():
                 desc = ParameterDescriptor(description=spec.doc, type=_PTYPE[spec.kind])
-                value = self.declare_parameter(f"{sec}.{key}", spec.default, desc).value
+                try:
+                    value = self.declare_parameter(f"{sec}.{key}", spec.default, desc).value
+                except InvalidParameterTypeException as exc:
+                    raise IlcConfigError(f"{sec}.{key}", exc.parameter_value if hasattr(
+                        exc, "parameter_value") else "?", f"wrong type: expected {spec.kind} "
+                        f"like {spec.default!r} (write 1000.0, not 1000, for a float)") from exc
                 raw[sec][key] = list(value) if spec.kind in ("vec", "vec3", "names") else value
         if "seed" in raw:
             raw["seed"] = raw["seed"]["value"]
@@ -103,7 +109,7 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     nothing). Without paced nodes this loop calls ``spin_until_future_complete`` on a
     future that never completes, in 0.1 s slices; with one (the real-time plant) it
     calls ``spin_once`` with a timeout up to the next deadline and busy-waits the last
-    0.2 ms, which is how the plant keeps a 1 kHz period.
+    50 µs, which is how the plant keeps a 1 kHz period.
 
     Returns
     -------
@@ -124,8 +130,8 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
-            if rem > 3e-4:
-                ex.spin_once(timeout_sec=min(rem - 2e-4, 0.05))
+            if rem > 1e-4:
+                ex.spin_once(timeout_sec=min(rem - 5e-5, 0.05))
                 continue
             while time.perf_counter() < due:
                 pass

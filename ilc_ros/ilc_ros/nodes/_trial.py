@@ -58,6 +58,10 @@ class TrialClock:
             return np.asarray(table[i])
         return np.asarray(table[i] + frac * (table[i + 1] - table[i]))
 
+    def matches(self, event: dict[str, object]) -> bool:
+        """Whether a ``prepare`` event announces this very trial."""
+        return event.get("trial") == self.trial and event.get("start_ns") == self.start_ns
+
     def time(self, ns: int) -> float:
         """Trial time of a stamp [s], as the offline loop forms it."""
         return (ns - self.start_ns) * 1e-9

@@ -43,6 +43,7 @@ class IdControllerNode(IlcNode):
         self.pending: dict[str, object] | None = None
         self.ref_msg: JointTrajectory | None = None
         self.out = JointStateWriter(self.joints)
+        self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
         self.pub = self.create_publisher(JointState, topics.EFFORT_ID, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
@@ -57,10 +58,18 @@ class IdControllerNode(IlcNode):
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         if ev["event"] == "prepare":
+            if self._is_current(ev):  # a repeat: the answer was lost, not the state
+                self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
+                return
             self.pending = ev
             self._try_ready()
+        elif ev["event"] == "start":
+            self._publish_first(ev)
         elif ev["event"] == "shutdown":
             self.finish(0)
+
+    def _is_current(self, ev: dict[str, object]) -> bool:
+        return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
         ev, msg = self.pending, self.ref_msg
@@ -85,11 +94,17 @@ class IdControllerNode(IlcNode):
         tr, table = self.trial, self.table
         if tr is None or table is None:
             return
-        ns = stamp_ns(msg.header.stamp)
+        # On the simulated grid the next stamp is known: answer it now, so that only
+        # PD and the mixer stand between a sample and its command.
+        ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
-        if loc is None:
-            return
-        self.pub.publish(self.out.effort(ns, tr.row(table, *loc)))
+        if loc is not None:
+            self.pub.publish(self.out.effort(ns, tr.row(table, *loc)))
+
+    def _publish_first(self, ev: dict[str, object]) -> None:
+        tr, table = self.trial, self.table
+        if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial:
+            self.pub.publish(self.out.effort(tr.start_ns, table[0]))
 
 
 def main(args: list[str] | None = None) -> None:

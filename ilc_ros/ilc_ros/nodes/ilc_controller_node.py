@@ -55,6 +55,7 @@ class IlcControllerNode(IlcNode):
         self.ref_msg: JointTrajectory | None = None
         self.ff_msg: Float64MultiArray | None = None
         self.out = JointStateWriter(self.joints)
+        self.ahead = self.mode != "hardware"
         self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
@@ -80,14 +81,23 @@ class IlcControllerNode(IlcNode):
         ev = parse_event(msg)
         kind = ev["event"]
         if kind == "prepare":
+            if self._is_current(ev):  # a repeat: the answer was lost, not the state
+                self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
+                return
             self.pending = ev
             self._try_ready()
+        elif kind == "start" and self.ahead and self.trial is not None \
+                and self.memory is not None and ev["trial"] == self.trial.trial:
+            self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
             if ev.get("status") != "aborted":
                 self.ending = (self.trial.trial, time.monotonic())
                 self._check_end()
         elif kind == "shutdown":
             self.finish(0)
+
+    def _is_current(self, ev: dict[str, object]) -> bool:
+        return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
         ev, ref_msg, ff_msg = self.pending, self.ref_msg, self.ff_msg
@@ -116,7 +126,8 @@ class IlcControllerNode(IlcNode):
         tr, mem = self.trial, self.memory
         if tr is None or mem is None:
             return
-        ns = stamp_ns(msg.header.stamp)
+        # Simulated grid: answer the next stamp now (see id_controller_node).
+        ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
         if loc is not None:
             self.pub.publish(self.out.effort(ns, tr.row(mem, *loc)))

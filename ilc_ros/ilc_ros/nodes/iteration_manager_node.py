@@ -85,8 +85,12 @@ class IterationManagerNode(IlcNode):
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD_NEXT, self.on_next,
                                  LATCHED_QOS)
-        score = topics.JOINT_STATES if self.mode == "hardware" else topics.TRUE_JOINT_STATES
-        self.create_subscription(JointState, score, self.on_sample, STATE_QOS)
+        if self.mode == "hardware":
+            self.create_subscription(JointState, topics.JOINT_STATES, self.on_sample, STATE_QOS)
+        else:
+            self.create_subscription(Float64MultiArray, topics.TRUE_TRAJECTORY,
+                                     self.on_true_trajectory, LATCHED_QOS)
+        self.plant_done = self.got_truth = False
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
@@ -111,7 +115,7 @@ class IterationManagerNode(IlcNode):
                 self.send("prepare", start_ns=self.start_ns, n_samples=self.exp.n_samples,
                           feedforward_crc=array_crc(self.memory))
         elif self.state == "running" and now - self.last_send > RESEND and \
-                np.isnan(self.q[0, 0]):
+                self.mode != "hardware" and not self.plant_done:
             self.send("start", start_ns=self.start_ns)
         elif self.state == "learning" and now - self.last_send > 3 * RESEND:
             self.send("end", status="learning", resend=True)
@@ -134,6 +138,7 @@ class IterationManagerNode(IlcNode):
         self.ff_pub.publish(feedforward_msg(self.memory))
         self.ready.clear()
         self.q[:] = np.nan
+        self.plant_done = self.got_truth = False
         self.learned = None
         self.goto("preparing")
 
@@ -169,6 +174,20 @@ class IterationManagerNode(IlcNode):
         if self.mode == "hardware" and i == self.exp.n_samples - 1:
             self.end_trial("done")
 
+    def on_true_trajectory(self, msg: Float64MultiArray) -> None:
+        if self.state != "running":
+            return
+        try:
+            q = feedforward_from_msg(msg)
+        except IlcError as exc:
+            self.get_logger().warn(f"bad true trajectory: {exc}")
+            return
+        if q.shape == self.q.shape:
+            self.q[:] = q
+            self.got_truth = True
+            if self.plant_done:
+                self.end_trial("done")
+
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         kind = ev["event"]
@@ -176,7 +195,9 @@ class IterationManagerNode(IlcNode):
             self.ready.add(str(ev.get("node", "")))
         elif kind == "plant_done" and ev["trial"] == self.k and self.state == "running":
             self.rt_stats = {k: v for k, v in ev.items() if k not in ("event", "trial", "status")}
-            self.end_trial("done")
+            self.plant_done = True
+            if self.got_truth or self.mode == "hardware":
+                self.end_trial("done")
         elif kind == "recorded" and ev["trial"] == self.k and self.state == "recording":
             self.next_trial()
 

@@ -51,10 +51,16 @@ class PdControllerNode(IlcNode):
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         if ev["event"] == "prepare":
+            if self._is_current(ev):  # a repeat: the answer was lost, not the state
+                self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
+                return
             self.pending = ev
             self._try_ready()
         elif ev["event"] == "shutdown":
             self.finish(0)
+
+    def _is_current(self, ev: dict[str, object]) -> bool:
+        return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
         ev, msg = self.pending, self.ref_msg

@@ -16,6 +16,7 @@ which the manager scores.
 
 from __future__ import annotations
 
+import gc
 import time
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from ilc_ros.conversions import (
     NS,
     JointStateWriter,
     event_msg,
+    feedforward_msg,
     parse_event,
     reference_from_msg,
     stamp_ns,
@@ -56,6 +58,7 @@ class SimPlantNode(IlcNode):
         self.ref_msg: JointTrajectory | None = None
         self.prepared: dict[str, object] | None = None
         self.trial = -1
+        self.started = -1
         self.start_ns = 0
         self.n_samples = 0
         self.i = -1  # sample published last; -1 when no trial runs
@@ -66,10 +69,13 @@ class SimPlantNode(IlcNode):
         self.pub_wall: list[float] = []
         self.answered: dict[int, float] = {}
         self.on_time = 0
+        self.true_q = np.zeros((0, len(self.joints)))
         self.js_out, self.true_out = JointStateWriter(self.joints), JointStateWriter(self.joints)
         self.clock = ClockMsg()
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.true_pub = self.create_publisher(JointState, topics.TRUE_JOINT_STATES, STATE_QOS)
+        self.traj_pub = self.create_publisher(Float64MultiArray, topics.TRUE_TRAJECTORY,
+                                              LATCHED_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS)
@@ -88,8 +94,7 @@ class SimPlantNode(IlcNode):
         ev = parse_event(msg)
         if ev["event"] == "prepare":
             self.prepared = ev
-        elif ev["event"] == "start" and ev["trial"] == self.trial and self.i == -1 \
-                and self.deadline is None:
+        elif ev["event"] == "start" and ev["trial"] == self.trial != self.started:
             self.start_trial()
         elif ev["event"] == "abort":
             self.end_trial("aborted")
@@ -113,21 +118,29 @@ class SimPlantNode(IlcNode):
         return resp
 
     def start_trial(self) -> None:
+        self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.pub_wall, self.answered, self.on_time = [], {}, 0
+        self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
             self.publish_sample(0)
         else:
             lead = (self.start_ns - time.time_ns()) * 1e-9
             self.deadline = time.perf_counter() + max(lead, 0.0)
+            # A full collection can stall the 1 kHz loop for milliseconds; collect
+            # between trials instead (messages are freed by reference counting).
+            gc.collect()
+            gc.disable()
 
     def publish_sample(self, i: int) -> None:
         ns = self.start_ns + i * self.period_ns
         p = self.plant
         q_m, v_m = p.measure()
+        # /joint_states first: it starts the critical path; the rest is for the record.
+        self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
         self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
         self.clock_pub.publish(self.clock)
-        self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
         self.true_pub.publish(self.true_out.state(ns, p.q, p.v, p.last_effort))
+        self.true_q[i] = p.q
         self.i = i
         if self.mode == "lockstep":
             self.waiting_since = time.monotonic()
@@ -175,11 +188,22 @@ class SimPlantNode(IlcNode):
         if self.mode == "realtime" and len(self.pub_wall) > 2:
             period = self.period_ns * 1e-9
             jitter = np.abs(np.diff(self.pub_wall) - period) * 1e3
+            stamps = self.start_ns + np.arange(len(self.pub_wall)) * self.period_ns
+            lat = np.array([self.answered[s] - w for s, w in zip(stamps, self.pub_wall)
+                            if s in self.answered]) * 1e3
             stats = {"on_time_fraction": self.on_time / max(len(self.pub_wall) - 1, 1),
                      "jitter_p99_ms": float(np.percentile(jitter, 99)),
-                     "jitter_max_ms": float(jitter.max())}
+                     "jitter_max_ms": float(jitter.max()),
+                     "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
+                     "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
+                     "answered_fraction": lat.size / len(self.pub_wall)}
         self.i, self.deadline, self.waiting_since = -1, None, None
+        # The whole trial's truth in one message: the manager scores it without a
+        # callback per sample on the critical path.
+        self.traj_pub.publish(feedforward_msg(self.true_q))
         self.events.publish(event_msg("plant_done", self.trial, status=status, **stats))
+        if self.mode == "realtime":
+            gc.enable()
 
     # -- real time ------------------------------------------------------------------------
     def next_deadline(self) -> float | None:

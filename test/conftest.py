@@ -1,0 +1,65 @@
+"""Shared fixtures: every test that starts ROS processes gets its own graph.
+
+Each graph test runs under a private ``ROS_DOMAIN_ID`` (locked, so parallel runs never
+share one) with ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``, and afterwards asserts that
+no process it started is left and removes the Fast DDS files in /dev/shm it leaked.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+PYTHON = sys.executable
+RUNNER = ROOT / "scripts" / "run_experiment.py"
+
+
+def processes_mentioning(text: str) -> list[tuple[int, str]]:
+    """Live processes whose command line contains ``text``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append((int(proc.name), cmd))
+    return found
+
+
+@pytest.fixture
+def ros_graph(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
+    """A private ROS graph for one test: yields the environment for subprocesses."""
+    from ilc_ros.graph import cleanup_shm, private_domain
+
+    started = time.time()
+    with private_domain(None) as domain:
+        monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
+        monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+        env = dict(os.environ)
+        yield env
+        left = processes_mentioning(str(tmp_path))
+        for pid, _ in left:
+            try:
+                os.kill(pid, 9)
+            except ProcessLookupError:
+                pass
+        cleanup_shm(started)
+        assert not left, f"processes outlived the test: {left}"
+
+
+def run_runner(args: list[str], env: dict[str, str] | None = None,
+               timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    """``scripts/run_experiment.py ARGS`` in a subprocess, output captured."""
+    return subprocess.run([PYTHON, str(RUNNER), *args], capture_output=True, text=True,
+                          env=env, timeout=timeout, cwd=ROOT)
