@@ -271,6 +271,16 @@ def validate_config(raw: Mapping[str, Any], base_dir: Path | None = None) -> dic
     return cfg
 
 
+def _yaml_error(exc: yaml.YAMLError) -> str:
+    """PyYAML's multi-line message as one line (error reports are one line each)."""
+    if isinstance(exc, yaml.MarkedYAMLError) and exc.problem:
+        where = exc.problem_mark or exc.context_mark
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where else ""
+        ctx = f" ({exc.context})" if exc.context else ""
+        return f"{exc.problem}{at}{ctx}"
+    return " ".join(str(exc).split())
+
+
 def apply_override(raw: dict[str, Any], assignment: str) -> None:
     """Apply ``section.key=value`` (value parsed as YAML) to ``raw`` in place.
 
@@ -286,7 +296,7 @@ def apply_override(raw: dict[str, Any], assignment: str) -> None:
     try:
         value = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise IlcConfigError(path, text, f"not valid YAML: {exc}") from exc
+        raise IlcConfigError(path, text, f"not valid YAML: {_yaml_error(exc)}") from exc
     if parts == ["seed"]:
         raw["seed"] = value
         return
@@ -312,7 +322,7 @@ def load_config(path: str | Path, overrides: list[str] | None = None) -> dict[st
     try:
         raw = yaml.safe_load(text) or {}
     except yaml.YAMLError as exc:
-        raise IlcConfigError("--config", str(p), f"not valid YAML: {exc}") from exc
+        raise IlcConfigError("--config", str(p), f"not valid YAML: {_yaml_error(exc)}") from exc
     if not isinstance(raw, dict):
         raise IlcConfigError("--config", str(p), "expected a mapping of sections")
     for ov in overrides or []:

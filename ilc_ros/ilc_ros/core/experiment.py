@@ -168,10 +168,29 @@ class Experiment:
         self.tau_id = inverse_dynamics_table(self.model, self.ref)
 
     def _check_limits(self) -> None:
+        """Reject a trajectory that leaves the joint limits anywhere, not only in this trial.
+
+        Whether a configuration is valid must not depend on the trial length (a short
+        ``--duration`` smoke run would otherwise accept a sine that hits a limit later):
+        a sine is checked over its whole swing ``offset ± |amplitude|``, a sampled
+        trajectory over the whole time span of its file, both together with the samples
+        of this trial.
+        """
         tr = self.cfg["trajectory"]
         key = "trajectory.amplitude" if tr["kind"] == "sine" else "trajectory.file"
         lo, hi = self.model.lower, self.model.upper
         qmin, qmax = self.ref.q.min(axis=0), self.ref.q.max(axis=0)
+        if isinstance(self.trajectory, SineTrajectory):
+            swing = np.abs(self.trajectory.amplitude)
+            qmin = np.minimum(qmin, self.trajectory.offset - swing)
+            qmax = np.maximum(qmax, self.trajectory.offset + swing)
+        elif isinstance(self.trajectory, SampledTrajectory):
+            span = self.trajectory.t1 - self.trajectory.t0
+            t = np.linspace(self.trajectory.t0, self.trajectory.t1,
+                            max(2, round(span * self.rate) + 1))
+            q_all = self.trajectory.evaluate(t)[0]
+            qmin = np.minimum(qmin, q_all.min(axis=0))
+            qmax = np.maximum(qmax, q_all.max(axis=0))
         for j, name in enumerate(self.joints):
             if qmin[j] < lo[j] or qmax[j] > hi[j]:
                 raise IlcConfigError(

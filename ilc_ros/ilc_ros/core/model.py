@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import sys
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -50,6 +51,51 @@ def resolve_package_uri(uri: str, base_dir: Path | None = None) -> Path:
     if not path.is_file():
         raise IlcModelError(f"no such URDF file: {path}")
     return path
+
+
+def _build_full_model(path: Path) -> pin.Model:
+    """``pinocchio.buildModelFromUrdf`` with urdfdom's console output folded into the error.
+
+    On a malformed file urdfdom prints its parse error straight to file descriptor 2
+    (console_bridge), which would break the one-line error report of the runner. Its
+    output is captured while parsing: on failure it becomes part of the (single-line)
+    :class:`IlcModelError`; on success anything it printed (warnings) is passed on.
+
+    Raises
+    ------
+    IlcModelError
+        If Pinocchio cannot build a model from the file.
+    """
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):  # no usable fd 2 (embedded interpreter): parse directly
+        saved = -1
+    captured = b""
+    error: Exception | None = None
+    full = None
+    with tempfile.TemporaryFile() as cap:
+        if saved >= 0:
+            os.dup2(cap.fileno(), 2)
+        try:
+            full = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises bare ValueError/RuntimeError
+            error = exc
+        finally:
+            if saved >= 0:
+                os.dup2(saved, 2)
+                os.close(saved)
+        cap.seek(0)
+        captured = cap.read()
+    text = " ".join(captured.decode(errors="replace").split())
+    if error is not None or full is None:
+        detail = " ".join(str(error).split())
+        if text:
+            detail = f"{detail} (urdfdom: {text})"
+        raise IlcModelError(f"cannot parse URDF {path}: {detail}") from error
+    if captured:
+        os.write(2, captured)
+    return full
 
 
 class RobotModel:
@@ -111,10 +157,7 @@ class RobotModel:
         path = Path(path)
         if not path.is_file():
             raise IlcModelError(f"no such URDF file: {path}")
-        try:
-            full = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # Pinocchio raises bare ValueError/RuntimeError
-            raise IlcModelError(f"cannot parse URDF {path}: {exc}") from exc
+        full = _build_full_model(path)
         if len(set(joints)) != len(joints) or not joints:
             raise IlcModelError(f"joint list must be non-empty and unique, got {list(joints)}")
         names = list(full.names)

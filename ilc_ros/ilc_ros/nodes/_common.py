@@ -80,9 +80,11 @@ class IlcNode(Node):
                 try:
                     value = self.declare_parameter(f"{sec}.{key}", spec.default, desc).value
                 except InvalidParameterTypeException as exc:
-                    raise IlcConfigError(f"{sec}.{key}", exc.parameter_value if hasattr(
-                        exc, "parameter_value") else "?", f"wrong type: expected {spec.kind} "
-                        f"like {spec.default!r} (write 1000.0, not 1000, for a float)") from exc
+                    given = self._parameter_overrides.get(f"{sec}.{key}")
+                    raise IlcConfigError(
+                        f"{sec}.{key}", given.value if given is not None else None,
+                        f"wrong type: expected {spec.kind} like {spec.default!r} "
+                        "(write 1000.0, not 1000, for a float)") from exc
                 raw[sec][key] = list(value) if spec.kind in ("vec", "vec3", "names") else value
         if "seed" in raw:
             raw["seed"] = raw["seed"]["value"]
