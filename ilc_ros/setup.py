@@ -12,6 +12,7 @@ NODES = [
     "ilc_controller_node",
     "effort_mixer_node",
     "iteration_manager_node",
+    "bag_recorder_node",
 ]
 
 setup(

@@ -6,7 +6,8 @@ Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON ob
 ``{"event": <kind>, "trial": <k>, ...}``. Kinds:
 
 ``ready``      a node has the reference (and feedforward) of trial k; field ``node``
-``start``      the manager starts trial k; fields ``start_ns``, ``n_samples``
+``start``      the manager starts trial k; field ``start_ns``
+``started``    the simulated plant began trial k (the manager stops repeating ``start``)
 ``plant_done`` the simulated plant ran trial k's last sample; real-time timing fields
 ``end``        trial k is over; fields ``status``, ``rmse`` (rad), ``samples``
 ``learned``    the ILC node published the law's update after trial k; field ``crc``
@@ -19,14 +20,13 @@ Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON ob
 from __future__ import annotations
 
 __all__ = [
-    "JOINT_STATES", "TRUE_JOINT_STATES", "TRUE_TRAJECTORY", "CLOCK", "COMMANDS", "REFERENCE",
+    "JOINT_STATES", "TRUE_TRAJECTORY", "CLOCK", "COMMANDS", "REFERENCE",
     "EFFORT_ID", "EFFORT_FB", "EFFORT_ILC", "EFFORT_TOTAL", "EVENTS",
     "FEEDFORWARD", "FEEDFORWARD_NEXT", "RESET_SERVICE", "TOPIC_TYPES", "RECORDED_TOPICS",
     "LATCHED_TOPICS",
 ]
 
 JOINT_STATES = "/joint_states"
-TRUE_JOINT_STATES = "/sim/true_joint_states"  # sim only: the plant's true state
 TRUE_TRAJECTORY = "/sim/true_trajectory"  # sim only: a trial's true positions (N, n), at its end
 CLOCK = "/clock"
 COMMANDS = "/effort_controller/commands"
@@ -34,7 +34,7 @@ REFERENCE = "/ilc/reference"
 EFFORT_ID = "/ilc/effort/inverse_dynamics"
 EFFORT_FB = "/ilc/effort/feedback"
 EFFORT_ILC = "/ilc/effort/learning"
-EFFORT_TOTAL = "/ilc/effort/total"  # the mixer's command, stamped with its sample
+EFFORT_TOTAL = "/ilc/effort/total"  # realtime: the mixer's command, stamped with its sample
 EVENTS = "/ilc/trial_events"
 FEEDFORWARD = "/ilc/feedforward"  # memory the ILC node plays in the next trial (N, n)
 FEEDFORWARD_NEXT = "/ilc/feedforward_next"  # memory the law computed after a trial
@@ -43,7 +43,6 @@ RESET_SERVICE = "/sim_plant/reset"
 #: topic -> ROS type name, as rosbag2 writes it
 TOPIC_TYPES: dict[str, str] = {
     JOINT_STATES: "sensor_msgs/msg/JointState",
-    TRUE_JOINT_STATES: "sensor_msgs/msg/JointState",
     TRUE_TRAJECTORY: "std_msgs/msg/Float64MultiArray",
     CLOCK: "rosgraph_msgs/msg/Clock",
     COMMANDS: "std_msgs/msg/Float64MultiArray",
@@ -58,6 +57,8 @@ TOPIC_TYPES: dict[str, str] = {
 }
 
 #: published transient-local (late joiners get the last one)
-LATCHED_TOPICS = (REFERENCE, FEEDFORWARD, FEEDFORWARD_NEXT)
+LATCHED_TOPICS = (REFERENCE, FEEDFORWARD, FEEDFORWARD_NEXT, TRUE_TRAJECTORY)
 
-RECORDED_TOPICS = tuple(TOPIC_TYPES)
+#: What a trial bag holds. /ilc/effort/total (a stamped copy of the command, used only to
+#: time real-time answers) is left out: it would add a message per sample to the bag.
+RECORDED_TOPICS = tuple(t for t in TOPIC_TYPES if t != EFFORT_TOTAL)

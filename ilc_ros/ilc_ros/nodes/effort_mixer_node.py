@@ -2,8 +2,8 @@
 
 Sums ``/ilc/effort/{inverse_dynamics,feedback,learning}`` answering the same
 ``/joint_states`` stamp and publishes exactly one ``/effort_controller/commands``
-(ros2_control's JointGroupEffortController input) per sample, plus the same command
-stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time a
+(ros2_control's JointGroupEffortController input) per sample, plus (real time) the same
+command stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time a
 contributor silent for longer than ``safety.watchdog_timeout`` is dropped; without
 feedback the arm is held (PD plus gravity at the position where the hold began: never
 zero torque under gravity).
@@ -127,7 +127,8 @@ class EffortMixerNode(IlcNode):
     def _emit(self, ns: int, tau: FloatArray) -> None:
         self.cmd.data = tau.tolist()
         self.cmd_pub.publish(self.cmd)
-        self.total_pub.publish(self.total.effort(ns, tau))
+        if self.realtime:  # the plant times its answers with it
+            self.total_pub.publish(self.total.effort(ns, tau))
         self.last_ns = ns
         self.last_emit = time.monotonic()
         for old in [t for t in self.buf if t <= ns]:

@@ -44,6 +44,7 @@ class IdControllerNode(IlcNode):
         self.ref_msg: JointTrajectory | None = None
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
+        self.first_sent = -1
         self.pub = self.create_publisher(JointState, topics.EFFORT_ID, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
@@ -103,7 +104,9 @@ class IdControllerNode(IlcNode):
 
     def _publish_first(self, ev: dict[str, object]) -> None:
         tr, table = self.trial, self.table
-        if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial:
+        if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial \
+                and self.first_sent != tr.trial:
+            self.first_sent = tr.trial  # a repeated start must not repeat sample 0
             self.pub.publish(self.out.effort(tr.start_ns, table[0]))
 
 

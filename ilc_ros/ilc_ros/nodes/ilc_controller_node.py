@@ -56,6 +56,7 @@ class IlcControllerNode(IlcNode):
         self.ff_msg: Float64MultiArray | None = None
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"
+        self.first_sent = -1
         self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
@@ -87,7 +88,9 @@ class IlcControllerNode(IlcNode):
             self.pending = ev
             self._try_ready()
         elif kind == "start" and self.ahead and self.trial is not None \
-                and self.memory is not None and ev["trial"] == self.trial.trial:
+                and self.memory is not None and ev["trial"] == self.trial.trial \
+                and self.first_sent != self.trial.trial:
+            self.first_sent = self.trial.trial  # a repeated start must not repeat sample 0
             self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
             if ev.get("status") != "aborted":

@@ -90,7 +90,7 @@ class IterationManagerNode(IlcNode):
         else:
             self.create_subscription(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                      self.on_true_trajectory, LATCHED_QOS)
-        self.plant_done = self.got_truth = False
+        self.plant_done = self.got_truth = self.plant_started = False
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
@@ -115,7 +115,7 @@ class IterationManagerNode(IlcNode):
                 self.send("prepare", start_ns=self.start_ns, n_samples=self.exp.n_samples,
                           feedforward_crc=array_crc(self.memory))
         elif self.state == "running" and now - self.last_send > RESEND and \
-                self.mode != "hardware" and not self.plant_done:
+                self.mode != "hardware" and not self.plant_started:
             self.send("start", start_ns=self.start_ns)
         elif self.state == "learning" and now - self.last_send > 3 * RESEND:
             self.send("end", status="learning", resend=True)
@@ -138,7 +138,7 @@ class IterationManagerNode(IlcNode):
         self.ff_pub.publish(feedforward_msg(self.memory))
         self.ready.clear()
         self.q[:] = np.nan
-        self.plant_done = self.got_truth = False
+        self.plant_done = self.got_truth = self.plant_started = False
         self.learned = None
         self.goto("preparing")
 
@@ -193,6 +193,8 @@ class IterationManagerNode(IlcNode):
         kind = ev["event"]
         if kind == "ready" and ev["trial"] == self.k and self.state == "preparing":
             self.ready.add(str(ev.get("node", "")))
+        elif kind == "started" and ev["trial"] == self.k:
+            self.plant_started = True
         elif kind == "plant_done" and ev["trial"] == self.k and self.state == "running":
             self.rt_stats = {k: v for k, v in ev.items() if k not in ("event", "trial", "status")}
             self.plant_done = True

@@ -10,8 +10,9 @@ realtime
     commands arrived in time and the period jitter.
 
 The reset service ``/sim_plant/reset`` (std_srvs/Trigger) puts the arm at the trial's
-q_d(0), q̇_d(0) (assumption A2). ``/sim/true_joint_states`` carries the true state,
-which the manager scores.
+q_d(0), q̇_d(0) (assumption A2). At a trial's end ``/sim/true_trajectory`` carries the true
+positions of all its samples, which the manager scores (one message, not one per sample
+on the critical path).
 """
 
 from __future__ import annotations
@@ -70,10 +71,9 @@ class SimPlantNode(IlcNode):
         self.answered: dict[int, float] = {}
         self.on_time = 0
         self.true_q = np.zeros((0, len(self.joints)))
-        self.js_out, self.true_out = JointStateWriter(self.joints), JointStateWriter(self.joints)
+        self.js_out = JointStateWriter(self.joints)
         self.clock = ClockMsg()
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
-        self.true_pub = self.create_publisher(JointState, topics.TRUE_JOINT_STATES, STATE_QOS)
         self.traj_pub = self.create_publisher(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                               LATCHED_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
@@ -119,6 +119,7 @@ class SimPlantNode(IlcNode):
 
     def start_trial(self) -> None:
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
+        self.events.publish(event_msg("started", self.trial))
         self.pub_wall, self.answered, self.on_time = [], {}, 0
         self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
@@ -135,11 +136,10 @@ class SimPlantNode(IlcNode):
         ns = self.start_ns + i * self.period_ns
         p = self.plant
         q_m, v_m = p.measure()
-        # /joint_states first: it starts the critical path; the rest is for the record.
+        # /joint_states first: it starts the critical path.
         self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
         self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
         self.clock_pub.publish(self.clock)
-        self.true_pub.publish(self.true_out.state(ns, p.q, p.v, p.last_effort))
         self.true_q[i] = p.q
         self.i = i
         if self.mode == "lockstep":
@@ -189,8 +189,8 @@ class SimPlantNode(IlcNode):
             period = self.period_ns * 1e-9
             jitter = np.abs(np.diff(self.pub_wall) - period) * 1e3
             stamps = self.start_ns + np.arange(len(self.pub_wall)) * self.period_ns
-            lat = np.array([self.answered[s] - w for s, w in zip(stamps, self.pub_wall)
-                            if s in self.answered]) * 1e3
+            lat = np.array([self.answered[s] - w for s, w in
+                            zip(stamps, self.pub_wall, strict=True) if s in self.answered]) * 1e3
             stats = {"on_time_fraction": self.on_time / max(len(self.pub_wall) - 1, 1),
                      "jitter_p99_ms": float(np.percentile(jitter, 99)),
                      "jitter_max_ms": float(jitter.max()),

@@ -1,0 +1,138 @@
+"""Trial recorder: every topic of the contract, one rosbag2 MCAP directory per trial.
+
+Subscribes ``raw=True`` (the CDR bytes are written unchanged, nothing is converted
+twice) to every recorded topic, opens ``<manager.out_dir>/bags/trial_XXXX`` on the
+trial's ``prepare``, and closes it once the trial has ended and the ILC node's update
+(``/ilc/feedforward_next``) is in, then announces ``recorded``. Log time is the receive
+time on the experiment's clock (the latest ``/clock`` in lockstep, the wall clock
+otherwise); publish time is the message's header stamp where it has one.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+import time
+from pathlib import Path
+
+import yaml
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rosgraph_msgs.msg import Clock as ClockMsg
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import event_msg, parse_event
+from ilc_ros.core.config import SCHEMA
+from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.recording.writer import TrialBagWriter
+
+_TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
+          "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,
+          "trajectory_msgs/msg/JointTrajectory": JointTrajectory}
+#: types whose CDR starts with a stamp (Header or Clock): publish time = that stamp
+_STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
+            "trajectory_msgs/msg/JointTrajectory"}
+GRACE = 0.3  # s after the update arrives, for samples still in flight
+
+
+def _stamp(data: bytes) -> int:
+    """Header stamp of a CDR message [ns] (sec int32, nanosec uint32 after the 4-byte
+    encapsulation header; byte order from its second byte)."""
+    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+class BagRecorderNode(IlcNode):
+    """Writes ``bags/trial_XXXX`` under ``manager.out_dir``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("bag_recorder", [s for s in SCHEMA if s != "robot"], **kwargs)
+        out = self.declare_parameter("manager.out_dir", "", ParameterDescriptor(
+            description="run directory; bags go to its bags/ (required)")).value
+        if not out:
+            raise IlcConfigError("manager.out_dir", out, "a run directory is required")
+        self.bags = Path(str(out)) / "bags"
+        self.bags.mkdir(parents=True, exist_ok=True)
+        self.config_yaml = yaml.safe_dump(self.cfg, sort_keys=False)
+        self.recorded = {t: topics.TOPIC_TYPES[t] for t in topics.RECORDED_TOPICS
+                         if not (t == topics.CLOCK and self.mode != "lockstep")
+                         and not (t == topics.TRUE_TRAJECTORY and self.mode == "hardware")}
+        self.writer: TrialBagWriter | None = None
+        self.trial = -1
+        self.closing_at: float | None = None
+        self.ended = False
+        self.sim_now = 0
+        self.latest: dict[str, tuple[bytes, int, int]] = {}
+        self.dropped = 0
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        for topic, ty in self.recorded.items():
+            qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
+                EVENT_QOS if topic == topics.EVENTS else STATE_QOS)
+            self.create_subscription(_TYPES[ty], topic,
+                                     lambda data, t=topic: self.on_raw(t, data), qos, raw=True)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def now_ns(self) -> int:
+        return self.sim_now if self.mode == "lockstep" else time.time_ns()
+
+    def on_raw(self, topic: str, data: bytes) -> None:
+        if topic == topics.CLOCK:
+            self.sim_now = _stamp(data)
+        log = self.now_ns()
+        pub = _stamp(data) if self.recorded[topic] in _STAMPED else log
+        if topic in topics.LATCHED_TOPICS:
+            self.latest[topic] = (data, log, pub)
+        if self.writer is not None:
+            self.writer.write(topic, data, log, pub)
+            if topic == topics.FEEDFORWARD_NEXT and self.ended:
+                self.closing_at = time.monotonic() + GRACE
+        elif topic not in topics.LATCHED_TOPICS:
+            self.dropped += 1
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        kind, k = ev["event"], int(ev["trial"])
+        if kind == "prepare" and k != self.trial:
+            self.close()
+            self.open(k)
+        elif kind == "end" and k == self.trial and self.writer is not None:
+            self.ended = True
+            if ev.get("status") == "aborted":
+                self.closing_at = time.monotonic()
+        elif kind == "abort" and self.writer is not None:
+            self.closing_at = time.monotonic()
+        elif kind == "shutdown":
+            self.close()
+            self.finish(0)
+
+    def open(self, k: int) -> None:
+        self.trial, self.ended, self.closing_at = k, False, None
+        self.writer = TrialBagWriter(self.bags / f"trial_{k:04d}", self.recorded,
+                                     self.config_yaml, latched=topics.LATCHED_TOPICS, trial=k)
+        # The trial's latched inputs usually arrived before its prepare event.
+        for topic in (topics.REFERENCE, topics.FEEDFORWARD):
+            if topic in self.latest:
+                self.writer.write(topic, *self.latest[topic])
+
+    def close(self) -> None:
+        if self.writer is None:
+            return
+        w, self.writer = self.writer, None
+        w.close()
+        self.events.publish(event_msg("recorded", self.trial, path=str(w.path),
+                                      counts=json.dumps(w.counts)))
+
+    def tick(self) -> None:
+        if self.writer is not None and self.closing_at is not None and \
+                time.monotonic() >= self.closing_at:
+            self.close()
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros bag_recorder_node``."""
+    run(BagRecorderNode)

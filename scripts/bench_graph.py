@@ -1,0 +1,116 @@
+#!/usr/bin/env python3
+"""Benchmark of the node graph: lockstep real-time factors and real-time timing figures.
+
+Prints, from one run on this machine:
+
+* the offline real-time factor (simulated s per wall s) of the same configuration;
+* the lockstep real-time factor of the full graph, ``composed`` and ``separate``,
+  with and without recording (when the recorder is installed);
+* real-time mode: the share of samples whose command arrived within one period (1 ms)
+  of the state that caused it, and the p99 period jitter, for both layouts;
+* the size of one trial's bag.
+
+Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
+[--realtime-iterations 3] [--skip-realtime] [--skip-separate]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+RUNNER = ROOT / "scripts" / "run_experiment.py"
+
+
+def run(mode: str, out: Path, config: Path, duration: float, iterations: int,
+        layout: str = "composed", record: bool = False) -> dict:
+    """One runner invocation; returns its summary.json (raises on failure)."""
+    cmd = [sys.executable, str(RUNNER), "--mode", mode, "--config", str(config),
+           "--duration", str(duration), "--iterations", str(iterations), "--out", str(out),
+           "--processes", layout, "--quiet", "--no-report"]
+    if not record:
+        cmd.append("--no-record")
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
+    if res.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
+    doc = json.loads((out / "summary.json").read_text())
+    doc["_wall_total"] = time.perf_counter() - t0
+    return doc
+
+
+def rtf(doc: dict, duration: float) -> float:
+    """Simulated seconds per wall second over the trials (excludes start-up)."""
+    walls = [t["wall_s"] for t in doc["trials"]]
+    return duration * len(walls) / sum(walls)
+
+
+def bag_size(run_dir: Path) -> float:
+    """Mean size of a trial's bag directory [MB]."""
+    bags = sorted((run_dir / "bags").glob("trial_*"))
+    if not bags:
+        return float("nan")
+    return sum(sum(f.stat().st_size for f in b.iterdir()) for b in bags) / len(bags) / 1e6
+
+
+def recorder_installed() -> bool:
+    """Whether the recording node exists in this installation."""
+    return (Path(sys.executable).parent / "bag_recorder_node").exists()
+
+
+def main() -> int:
+    """Run the benchmark and print its figures."""
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "paper.yaml")
+    ap.add_argument("--duration", type=float, default=20.0, help="trial length [s]")
+    ap.add_argument("--iterations", type=int, default=1, help="lockstep: trials 0..N")
+    ap.add_argument("--realtime-iterations", type=int, default=3)
+    ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--skip-separate", action="store_true")
+    a = ap.parse_args()
+    d = a.duration
+    tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
+    print(f"bench_graph: {a.config.name}, {d:g} s trials, results under {tmp}", flush=True)
+
+    off = run("offline", tmp / "offline", a.config, d, a.iterations)
+    print(f"offline                       RTF {rtf(off, d):6.2f}", flush=True)
+    layouts = ["composed"] + ([] if a.skip_separate else ["separate"])
+    records = [False] + ([True] if recorder_installed() else [])
+    lock: dict[tuple[str, bool], float] = {}
+    for layout in layouts:
+        for rec in records:
+            out = tmp / f"lockstep-{layout}-{'rec' if rec else 'norec'}"
+            doc = run("lockstep", out, a.config, d, a.iterations, layout, rec)
+            lock[(layout, rec)] = rtf(doc, d)
+            size = f"  bag {bag_size(out):.1f} MB/trial" if rec else ""
+            print(f"lockstep {layout:<9} {'recording' if rec else 'no record':<10} "
+                  f"RTF {lock[(layout, rec)]:6.2f}  ({lock[(layout, rec)] / rtf(off, d):.2f}"
+                  f" of offline){size}", flush=True)
+    for layout in layouts:
+        if (layout, True) in lock:
+            cost = 1 - lock[(layout, True)] / lock[(layout, False)]
+            print(f"recording cost, {layout:<9}   {100 * cost:5.1f} % of the lockstep RTF")
+    if not a.skip_realtime:
+        lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
+        ref = [t["rmse"] for t in lock_doc["trials"]]
+        for layout in layouts:
+            doc = run("realtime", tmp / f"realtime-{layout}", a.config, d,
+                      a.realtime_iterations, layout)
+            for t, r in zip(doc["trials"], ref, strict=True):
+                dev = max(abs(x - y) / y for x, y in zip(t["rmse"], r, strict=True))
+                print(f"realtime {layout:<9} trial {t['index']}: on time "
+                      f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
+                      f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  latency "
+                      f"p50 {t['latency_p50_ms']:.3f} p99 {t['latency_p99_ms']:.3f} ms  "
+                      f"RMSE vs lockstep max {100 * dev:.1f} %", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
