@@ -222,11 +222,10 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
     params = out / "params.yaml"
     write_params(cfg, params, mode, out, wait_recorder=record)
     started = time.time()
+    # No node sets use_sim_time: the controllers take time from the sample stamps and the
+    # recorder from the /clock messages it records; a /clock subscription per node cost
+    # 20 % of the composed lockstep rate (measured). See README.
     ros_args = ["--ros-args", "--params-file", str(params)]
-    # Only the recorder reads its clock (log time); the controllers take time from the
-    # sample stamps, so giving them use_sim_time would only add a /clock callback per
-    # node and sample (measured: 20 % of the composed lockstep rate). See README.
-    sim_time = ["-p", "use_sim_time:=true"] if mode == "lockstep" else []
     with private_domain(args.domain_id) as domain:
         env = _env(domain, args.discovery_range)
         print(f"graph: ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}, "
@@ -236,7 +235,7 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
         try:
             if record:
                 procs.append(_Proc("bag_recorder_node", [*_exe("bag_recorder_node"),
-                                                         *ros_args, *sim_time], env,
+                                                         *ros_args], env,
                                    logs / "bag_recorder_node.log"))
             if args.processes == "composed":
                 cmd = [sys.executable, "-m", "ilc_ros.composed",

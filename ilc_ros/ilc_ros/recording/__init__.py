@@ -1,0 +1,44 @@
+"""rosbag2-compatible MCAP trial bags: writing, crash recovery and reading (no ROS needed).
+
+- :class:`TrialBagWriter` writes one trial's bag from serialized CDR bytes.
+- :func:`bag_status`, :func:`bag_is_complete`, :func:`recover_bag` deal with crashes.
+- :func:`read_trial_bag` turns a bag into numpy arrays on the trial's time grid;
+  :func:`rmse_from_bag` recomputes the runner's per-joint RMSE from a bag alone.
+"""
+
+from ilc_ros.recording.reader import (
+    TrialRecord,
+    list_trial_bags,
+    read_config_yaml,
+    read_trial_bag,
+    rmse_from_bag,
+    trial_index_of,
+)
+from ilc_ros.recording.writer import (
+    BAG_METADATA,
+    CONFIG_ATTACHMENT,
+    CONFIG_METADATA,
+    DEFAULT_CHUNK_SECONDS,
+    DEFAULT_CHUNK_SIZE,
+    INCOMPLETE_MARKER,
+    METADATA_FILE,
+    RECOVERY_METADATA,
+    BagError,
+    BagStatus,
+    TrialBagWriter,
+    bag_is_complete,
+    bag_status,
+    mcap_file,
+    message_definition,
+    recover_bag,
+    type_description_hash,
+)
+
+__all__ = [
+    "TrialBagWriter", "BagError", "BagStatus", "bag_status", "bag_is_complete", "recover_bag",
+    "mcap_file", "message_definition", "type_description_hash",
+    "TrialRecord", "read_trial_bag", "rmse_from_bag", "list_trial_bags", "read_config_yaml",
+    "trial_index_of",
+    "CONFIG_METADATA", "CONFIG_ATTACHMENT", "BAG_METADATA", "RECOVERY_METADATA",
+    "INCOMPLETE_MARKER", "METADATA_FILE", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_SECONDS",
+]
