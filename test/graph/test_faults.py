@@ -7,10 +7,10 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-
 from conftest import PYTHON, ROOT, RUNNER, processes_mentioning
 
 pytestmark = pytest.mark.graph
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.graph
 PAPER = str(ROOT / "config" / "paper.yaml")
 
 
-def _wait_for(pred, timeout: float) -> bool:  # noqa: ANN001
+def _wait_for(pred: Callable[[], object], timeout: float) -> bool:
     end = time.monotonic() + timeout
     while time.monotonic() < end:
         if pred():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 import numpy as np
@@ -11,7 +12,27 @@ from ilc_ros.core.errors import IlcShapeError, IlcValueError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FloatArray", "as_vector", "as_matrix", "check_finite"]
+__all__ = ["FloatArray", "as_vector", "as_matrix", "check_finite", "clip"]
+
+
+def _clip_ufunc() -> Any:
+    """The ufunc np.clip ends in, without np.clip's Python-level dispatch.
+
+    That dispatch costs about 1.3 us a call, which the per-sample loop pays several
+    times; the ufunc is the same loop, so the results are bit-identical.
+    """
+    for name in ("numpy._core.umath", "numpy.core.umath"):  # numpy >= 2, numpy 1.26
+        try:
+            found = getattr(importlib.import_module(name), "clip", None)
+        except ImportError:  # pragma: no cover
+            continue
+        if isinstance(found, np.ufunc):
+            return found
+    return np.clip  # pragma: no cover
+
+
+#: ``clip(x, lo, hi)``: elementwise ``min(max(x, lo), hi)``, exactly :func:`numpy.clip`.
+clip = _clip_ufunc()
 
 
 def as_vector(x: Any, n: int, name: str, *, finite: bool = True) -> FloatArray:
@@ -65,6 +86,6 @@ def as_matrix(x: Any, rows: int, cols: int, name: str) -> FloatArray:
 
 def check_finite(arr: FloatArray, name: str) -> None:
     """Raise :class:`IlcValueError` naming ``name`` if ``arr`` holds NaN or inf."""
-    if not np.all(np.isfinite(arr)):
+    if not np.isfinite(arr).all():  # the method: half the cost of np.all(...) per call
         bad = np.flatnonzero(~np.isfinite(np.ravel(arr)))
         raise IlcValueError(f"{name}: non-finite value at flat index {bad[:5].tolist()}")

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from ilc_ros.core.checks import FloatArray, as_vector, check_finite
+from ilc_ros.core.checks import FloatArray, as_vector, check_finite, clip
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.core.model import RobotModel
 from ilc_ros.core.trajectory import ReferenceTable
@@ -158,6 +158,6 @@ def mix(
     IlcValueError
         If the sum is not finite: a NaN command must never leave the core.
     """
-    tau = np.clip(tau_ilc + tau_id + tau_pd, -limit, limit)
+    tau = clip(tau_ilc + tau_id + tau_pd, -limit, limit)
     check_finite(tau, "tau")
     return tau

@@ -16,7 +16,7 @@ import numpy as np
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import PDController, inverse_dynamics_table, mix
-from ilc_ros.core.errors import IlcConfigError, IlcModelError
+from ilc_ros.core.errors import IlcConfigError, IlcModelError, IlcShapeError
 from ilc_ros.core.filters import QFilter
 from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, RobustLaw
 from ilc_ros.core.metrics import max_abs_error, rmse
@@ -231,9 +231,19 @@ class Experiment:
         """Run one trial with learned feedforward ``tau_ilc`` (N, n) [N·m], no ROS.
 
         Per sample: measure, PD, mix (eq. 3 with saturation), step the plant with the
-        command held over the period. This is the order the node graph runs in.
+        command held over the period. This is the order the node graph runs in, through
+        the same calls (:meth:`Plant.measure`, :meth:`PDController.command`, :func:`mix`,
+        :meth:`Plant.step`), so both give bit-identical numbers.
+
+        Raises
+        ------
+        IlcShapeError
+            If ``tau_ilc`` is not (N, n).
         """
         ref, n_s = self.ref, self.n_samples
+        memory = np.asarray(tau_ilc, dtype=np.float64)
+        if memory.shape != (n_s, self.n):
+            raise IlcShapeError(f"tau_ilc: expected shape ({n_s}, {self.n}), got {memory.shape}")
         q_log = np.empty((n_s, self.n))
         qm_log = np.empty((n_s, self.n))
         fb_log = np.empty((n_s, self.n))
@@ -241,14 +251,19 @@ class Experiment:
         plant.reset(ref.q[0], ref.qd[0], trial)
         pd.reset(ref.qd[0])
         limit = self.effort_limit
-        for i in range(n_s):
-            q_m, v_m = plant.measure()
+        # Hot loop: bound methods and row iterators instead of attribute and index
+        # look-ups; the time is formed exactly as sample_time() does.
+        measure, command, step = plant.measure, pd.command, plant.step
+        period_ns = self.period_ns
+        rows = zip(ref.q, ref.qd, memory, self.tau_id, strict=True)
+        for i, (q_des, v_des, ilc_i, id_i) in enumerate(rows):
+            q_m, v_m = measure()
             q_log[i] = plant.q
             qm_log[i] = q_m
-            tau_pd = pd.command(ref.q[i], ref.qd[i], q_m, v_m, self.sample_time(i))
-            tau = mix(tau_ilc[i], self.tau_id[i], tau_pd, limit)
+            tau_pd = command(q_des, v_des, q_m, v_m, (i * period_ns) * 1e-9)
+            tau = mix(ilc_i, id_i, tau_pd, limit)
             fb_log[i] = tau_pd
             cmd_log[i] = tau
-            plant.step(tau)
-        return TrialData(q_log, qm_log, self.tau_id, fb_log, np.asarray(tau_ilc), cmd_log,
+            step(tau)
+        return TrialData(q_log, qm_log, self.tau_id, fb_log, memory, cmd_log,
                          rmse(ref.q, q_log), max_abs_error(ref.q, q_log))

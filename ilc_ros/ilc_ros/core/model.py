@@ -59,37 +59,48 @@ def _build_full_model(path: Path) -> pin.Model:
     On a malformed file urdfdom prints its parse error straight to file descriptor 2
     (console_bridge), which would break the one-line error report of the runner. Its
     output is captured while parsing: on failure it becomes part of the (single-line)
-    :class:`IlcModelError`; on success anything it printed (warnings) is passed on.
+    :class:`IlcModelError`; on success anything it printed (warnings) is passed on. If
+    fd 2 cannot be redirected, the file is parsed without capturing.
 
     Raises
     ------
     IlcModelError
         If Pinocchio cannot build a model from the file.
     """
-    try:
-        sys.stderr.flush()
-        saved = os.dup(2)
-    except (OSError, ValueError):  # no usable fd 2 (embedded interpreter): parse directly
-        saved = -1
-    captured = b""
     error: Exception | None = None
-    full = None
-    with tempfile.TemporaryFile() as cap:
-        if saved >= 0:
-            os.dup2(cap.fileno(), 2)
+    full: pin.Model | None = None
+    captured = b""
+    try:
+        cap = tempfile.TemporaryFile()
+    except OSError:
+        cap = None
+    saved = -1
+    if cap is not None:
         try:
-            full = pin.buildModelFromUrdf(str(path))
-        except Exception as exc:  # Pinocchio raises bare ValueError/RuntimeError
-            error = exc
-        finally:
+            if sys.stderr is not None:
+                sys.stderr.flush()
+            saved = os.dup(2)
+            os.dup2(cap.fileno(), 2)
+        except (OSError, ValueError):  # no usable fd 2: parse without capturing
             if saved >= 0:
-                os.dup2(saved, 2)
                 os.close(saved)
-        cap.seek(0)
-        captured = cap.read()
-    text = " ".join(captured.decode(errors="replace").split())
+            saved = -1
+    try:
+        full = pin.buildModelFromUrdf(str(path))
+    except Exception as exc:  # Pinocchio raises bare ValueError/RuntimeError
+        error = exc
+    finally:
+        if saved >= 0:
+            os.dup2(saved, 2)
+            os.close(saved)
+        if cap is not None:
+            if saved >= 0:
+                cap.seek(0)
+                captured = cap.read()
+            cap.close()
     if error is not None or full is None:
         detail = " ".join(str(error).split())
+        text = " ".join(captured.decode(errors="replace").split())
         if text:
             detail = f"{detail} (urdfdom: {text})"
         raise IlcModelError(f"cannot parse URDF {path}: {detail}") from error

@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
-from ilc_ros.core.checks import FloatArray, as_vector
+from ilc_ros.core.checks import FloatArray, as_vector, clip
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.model import RobotModel
 
@@ -106,7 +106,8 @@ class Disturbance:
     @property
     def active(self) -> bool:
         """True when any part is non-zero."""
-        return bool(np.any(self.amplitude != 0) or np.any(self.noise_std != 0))
+        # count_nonzero: the same test as any(x != 0), at a tenth of the cost per step.
+        return bool(np.count_nonzero(self.amplitude) or np.count_nonzero(self.noise_std))
 
     def reset(self) -> None:
         """Start the random part from zero."""
@@ -177,6 +178,9 @@ class Plant:
         self.t = 0.0
         self.rng = np.random.default_rng(seed)
         self.last_effort = np.zeros(self.n)
+        self._hot_key: tuple[float, float] | None = None
+        self._hot_h = np.zeros(self.n)
+        self._hot_cvel = np.zeros(self.n)
 
     def reset(self, q0: FloatArray, v0: FloatArray, trial: int = 0) -> None:
         """Put the arm at ``q0`` [rad] moving at ``v0`` [rad/s] with ``t = 0`` (assumption A2)."""
@@ -204,12 +208,30 @@ class Plant:
         IlcValueError
             If ``tau`` is not finite; the state is left untouched.
         """
-        tau = np.clip(as_vector(tau, self.n, "tau"), -self.effort_limit, self.effort_limit)
+        tau = clip(as_vector(tau, self.n, "tau"), -self.effort_limit, self.effort_limit)
         if self.disturbance.active:
             tau = tau + self.disturbance(self.t, self.period, self.rng)
         self.last_effort = tau
         q, v, h = self.q, self.v, self.h
-        if self.integrator == "euler":
+        m, fr = self.model, self.friction
+        if (self.integrator == "euler" and m._identity and type(fr) is Friction
+                and isinstance(fr.coulomb_velocity, float)):
+            # The hot path (paper configs): the loop below with _accel_user, _accel and
+            # Friction.__call__ written out, same operations in the same order. The
+            # scalars h and coulomb_velocity enter as (n,) arrays of the same value: the
+            # same IEEE products and quotients, without numpy's scalar conversion.
+            key = (h, fr.coulomb_velocity)
+            if key != self._hot_key:
+                self._hot_key = key
+                self._hot_h = np.full(self.n, h)
+                self._hot_cvel = np.full(self.n, fr.coulomb_velocity)
+            hv, cvel = self._hot_h, self._hot_cvel
+            pm, pdata, aba, tanh = m.model, m.data, pin.aba, np.tanh
+            visc, coul = fr.viscous, fr.coulomb
+            for _ in range(self.substeps):
+                v = v + hv * aba(pm, pdata, q, v, tau - (visc * v + coul * tanh(v / cvel)))
+                q = q + hv * v
+        elif self.integrator == "euler":
             for _ in range(self.substeps):
                 v = v + h * self._accel_user(q, v, tau)
                 q = q + h * v
@@ -224,7 +246,7 @@ class Plant:
                 v4 = v + h * k3v
                 q = q + h / 6.0 * (v + 2 * v2 + 2 * v3 + v4)
                 v = v + h / 6.0 * (k1v + 2 * k2v + 2 * k3v + k4v)
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
             raise IlcValueError(f"plant state became non-finite at t={self.t:.4f} s")
         self.q, self.v = q, v
         self.t += self.period
