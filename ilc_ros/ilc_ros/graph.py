@@ -29,7 +29,9 @@ import yaml
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcError
 
-__all__ = ["run_graph", "write_params", "private_domain", "cleanup_shm", "GraphError"]
+__all__ = [
+    "run_graph", "write_params", "private_domain", "cleanup_shm", "finalize_bags", "GraphError",
+]
 
 NODES = ["id_controller_node", "pd_controller_node", "ilc_controller_node",
          "effort_mixer_node", "sim_plant_node", "iteration_manager_node"]
@@ -252,6 +254,40 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
         finally:
             _stop_all(procs, 5.0)
             cleanup_shm(started)
+            if record:
+                finalize_bags(out)
+
+
+def finalize_bags(out: Path) -> dict[str, str]:
+    """After the graph stopped: recover interrupted bags and list every bag's state.
+
+    A bag whose recorder was killed has no metadata.yaml and an unterminated MCAP file;
+    it is rewritten from its complete chunks and marked INCOMPLETE. The state of every
+    bag goes to ``summary.json`` as ``bags: {trial_XXXX: complete|incomplete|...}``.
+    """
+    from ilc_ros.recording import bag_status, recover_bag
+
+    states: dict[str, str] = {}
+    for bag in sorted((out / "bags").glob("trial_*")):
+        state = bag_status(bag)
+        if state == "interrupted":
+            try:
+                recover_bag(bag)
+            except IlcError as exc:
+                print(f"bag {bag.name}: cannot recover: {exc}", file=sys.stderr)
+            state = bag_status(bag)
+            print(f"bag {bag.name}: recorder stopped mid-trial; {state}", file=sys.stderr)
+        states[bag.name] = state
+    path = out / "summary.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return states
+    doc["bags"] = states
+    from ilc_ros.summary import atomic_write_bytes
+
+    atomic_write_bytes(path, json.dumps(doc, indent=2).encode() + b"\n")
+    return states
 
 
 def _recorder_available() -> bool:

@@ -31,8 +31,11 @@ __all__ = [
 MODES = ("lockstep", "realtime", "hardware")
 
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
-#: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS).
-STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+#: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS). A reliable
+#: KEEP_LAST writer drops what a slow reader has not acknowledged once its history is
+#: full, so the depth is what lets the recorder lag: 2000 samples (2 s at 1 kHz; with
+#: depth 100 a recorder stalled for a zstd chunk lost samples).
+STATE_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=2000,
                        reliability=ReliabilityPolicy.RELIABLE,
                        durability=DurabilityPolicy.VOLATILE)
 #: Reference and feedforward: the last one is kept for late joiners.

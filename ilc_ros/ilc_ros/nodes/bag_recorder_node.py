@@ -36,7 +36,11 @@ _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": C
 #: types whose CDR starts with a stamp (Header or Clock): publish time = that stamp
 _STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
             "trajectory_msgs/msg/JointTrajectory"}
-GRACE = 0.3  # s after the update arrives, for samples still in flight
+#: After the trial's update arrived, wait at most this long [s] for samples still queued
+#: (the recorder may lag the graph); it closes as soon as every per-sample topic is in.
+GRACE = 10.0
+PER_SAMPLE = (topics.JOINT_STATES, topics.COMMANDS, topics.EFFORT_ID, topics.EFFORT_FB,
+              topics.EFFORT_ILC, topics.CLOCK)
 
 
 def _stamp(data: bytes) -> int:
@@ -68,6 +72,7 @@ class BagRecorderNode(IlcNode):
         self.sim_now = 0
         self.latest: dict[str, tuple[bytes, int, int]] = {}
         self.dropped = 0
+        self.n_samples = 0
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         for topic, ty in self.recorded.items():
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
@@ -91,15 +96,20 @@ class BagRecorderNode(IlcNode):
             self.writer.write(topic, data, log, pub)
             if topic == topics.FEEDFORWARD_NEXT and self.ended:
                 self.closing_at = time.monotonic() + GRACE
+            if self.closing_at is not None and self._all_samples_in():
+                self.closing_at = time.monotonic()
         elif topic not in topics.LATCHED_TOPICS:
             self.dropped += 1
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         kind, k = ev["event"], int(ev["trial"])
-        if kind == "prepare" and k != self.trial:
-            self.close()
-            self.open(k)
+        if kind == "prepare":
+            if k != self.trial:
+                self.close()
+                self.open(k)
+                self.n_samples = int(ev.get("n_samples", 0))
+            self.answer_ready()
         elif kind == "end" and k == self.trial and self.writer is not None:
             self.ended = True
             if ev.get("status") == "aborted":
@@ -118,6 +128,20 @@ class BagRecorderNode(IlcNode):
         for topic in (topics.REFERENCE, topics.FEEDFORWARD):
             if topic in self.latest:
                 self.writer.write(topic, *self.latest[topic])
+
+    def _all_samples_in(self) -> bool:
+        counts = self.writer.counts if self.writer is not None else {}
+        return all(counts.get(t, 0) >= self.n_samples for t in PER_SAMPLE if t in self.recorded)
+
+    def answer_ready(self) -> None:
+        """Ready once every recorded topic's publisher is known: no first sample lost."""
+        live = [t for t in self.recorded if t not in (topics.TRUE_TRAJECTORY, topics.EVENTS)]
+        missing = [t for t in live if self.count_publishers(t) == 0]
+        if missing:
+            self.get_logger().info(f"waiting for publishers of {missing}",
+                                   throttle_duration_sec=2.0)
+            return
+        self.events.publish(event_msg("ready", self.trial, node=self.get_name()))
 
     def close(self) -> None:
         if self.writer is None:

@@ -59,6 +59,7 @@ class IterationManagerNode(IlcNode):
             "manager.wait_recorder", False, ParameterDescriptor(
                 description="wait for the recorder's 'recorded' event after each trial")).value)
         self.out = Path(str(out))
+        self.needed = set(CONTROLLERS) | ({"bag_recorder"} if self.wait_recorder else set())
         self.cfg["config_dir"] = str(Path.cwd())
         self.exp = Experiment(self.cfg)
         self.iterations = int(self.cfg["trial"]["iterations"])
@@ -105,10 +106,10 @@ class IterationManagerNode(IlcNode):
         if self.state == "idle":
             self.prepare()
         elif self.state == "preparing":
-            if self.ready >= set(CONTROLLERS):
+            if self.ready >= self.needed:
                 self.reset_plant() if self.mode != "hardware" else self.start()
             elif now - self.since > self.cfg["graph"]["ready_timeout"]:
-                missing = sorted(set(CONTROLLERS) - self.ready)
+                missing = sorted(self.needed - self.ready)
                 self.fail(f"trial {self.k}: no 'ready' from {missing} within "
                           f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
             elif now - self.last_send > RESEND:
