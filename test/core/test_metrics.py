@@ -1,0 +1,54 @@
+"""Tracking metrics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from ilc_ros.core.errors import IlcShapeError
+from ilc_ros.core.metrics import PAPER_TABLE2, max_abs_error, rmse
+
+
+def test_rmse_of_zero_error_is_zero(rng: np.random.Generator) -> None:
+    q = rng.normal(size=(500, 4))
+    np.testing.assert_array_equal(rmse(q, q.copy()), np.zeros(4))
+    np.testing.assert_array_equal(max_abs_error(q, q.copy()), np.zeros(4))
+
+
+def test_rmse_of_constant_error_is_its_magnitude(rng: np.random.Generator) -> None:
+    c = np.array([0.01, -0.02, 3.0, -1e-5])
+    z = np.zeros((1000, 4))
+    np.testing.assert_allclose(rmse(z + c, z), np.abs(c), rtol=1e-14)
+    np.testing.assert_allclose(rmse(z, z + c), np.abs(c), rtol=1e-14)
+    np.testing.assert_array_equal(max_abs_error(z - c, z), np.abs(c))
+    # On top of a moving reference: only the rounding of q + c - q is left.
+    q = rng.normal(size=(1000, 4))
+    np.testing.assert_allclose(rmse(q + c, q), np.abs(c), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(max_abs_error(q + c, q), np.abs(c), rtol=1e-12, atol=1e-15)
+
+
+def test_rmse_of_a_sine_over_whole_periods() -> None:
+    t = np.arange(1000) / 1000.0
+    e = np.column_stack([0.3 * np.sin(2 * np.pi * 2 * t), 0.1 * np.cos(2 * np.pi * 5 * t)])
+    np.testing.assert_allclose(rmse(e, np.zeros_like(e)), [0.3, 0.1] / np.sqrt(2), rtol=1e-12)
+    np.testing.assert_allclose(max_abs_error(e, np.zeros_like(e)), [0.3, 0.1], rtol=1e-12)
+
+
+def test_rmse_is_per_joint() -> None:
+    q_des = np.zeros((4, 2))
+    q = np.array([[1.0, 0.0], [1.0, 0.0], [-1.0, 0.0], [-1.0, 2.0]])
+    np.testing.assert_array_equal(rmse(q_des, q), [1.0, 1.0])
+    np.testing.assert_array_equal(max_abs_error(q_des, q), [1.0, 2.0])
+
+
+@pytest.mark.parametrize(("a", "b"), [((10, 4), (10, 3)), ((10,), (10,)), ((0, 4), (0, 4))])
+def test_bad_shapes_raise(a: tuple[int, ...], b: tuple[int, ...]) -> None:
+    with pytest.raises(IlcShapeError):
+        rmse(np.zeros(a), np.zeros(b))
+    with pytest.raises(IlcShapeError):
+        max_abs_error(np.zeros(a), np.zeros(b))
+
+
+def test_paper_table2_copy_is_consistent() -> None:
+    before, after = np.array(PAPER_TABLE2["before"]), np.array(PAPER_TABLE2["after_10"])
+    assert before.shape == after.shape == (4,)
+    assert np.all(after < before) and np.all(after > 0)
