@@ -113,11 +113,22 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     print(f"wall time {time.perf_counter() - t0:.1f} s; summary: {out / 'summary.json'}")
-    if code == 0 and args.mode != "offline" and not args.no_record and not args.no_report:
-        from ilc_ros.report import make_report
+    if code == 0 and args.mode != "offline":
+        if not args.no_record and not args.no_report:
+            from ilc_ros.report import make_report
 
-        make_report(out)
+            make_report(out)  # recomputes from the bags and prints Table 2 beside them
+        else:
+            _print_table2(cfg, out)
     return code
+
+
+def _print_table2(cfg: dict[str, Any], out: Path) -> None:
+    import json
+
+    trials = json.loads((out / "summary.json").read_text())["trials"]
+    print("\nRMSE [rad] against the paper's Table 2:")
+    print("\n".join(table2_lines(cfg["robot"]["joints"], trials)))
 
 
 def _remove(path: Path) -> None:

@@ -108,8 +108,8 @@ CASES: dict[str, Bad] = {
     "duplicate_joints": Bad({"robot.joints": ["joint1", "joint1", "joint3", "joint4"]},
                             "robot.joints", "'joint1', 'joint1'", reason="unique"),
     "unknown_joint": Bad({"robot.joints": ["joint1", "joint2", "joint3", "joint9"]},
-                         "robot.urdf", "open_manipulator_x.urdf", stage="build",
-                         reason="'joint9'"),
+                         "robot.joints", "'joint9'", stage="build",
+                         reason="not in open_manipulator_x.urdf"),
     "section_not_mapping": Bad({"controller": 5}, "controller", "5", reason="mapping"),
     "seed_not_int": Bad({"seed": "abc"}, "seed.value", "'abc'", reason="integer"),
     "csv_without_file": Bad({"trajectory.kind": "csv"}, "trajectory.file", "''",
@@ -304,3 +304,14 @@ def test_relative_paths_resolve_against_the_config_file(
     exp = Experiment(load_config(path), 0.5)
     assert exp.model.joints == ("shoulder", "elbow")
     np.testing.assert_allclose(exp.ref.q[0], [0.0, 0.2], atol=1e-9)
+
+
+def test_exponent_without_a_dot_is_a_number() -> None:
+    # YAML 1.1 reads 1e-4 as a string; the schema takes it as the float it plainly is.
+    from ilc_ros.core.config import apply_override, validate_config
+
+    raw: dict = {}
+    apply_override(raw, "plant.sensor_noise=1e-4")
+    assert validate_config(raw)["plant"]["sensor_noise"] == 1e-4
+    with pytest.raises(IlcConfigError, match="plant.sensor_noise"):
+        validate_config({"plant": {"sensor_noise": "1e-4x"}})

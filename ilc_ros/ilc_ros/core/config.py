@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -162,7 +163,13 @@ def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+_FLOAT_TEXT = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)$")
+
+
 def _check_number(path: str, x: Any, key: Key) -> float:
+    # YAML 1.1 reads 1e-4 (no dot) as a string; take it as the number it plainly is.
+    if isinstance(x, str) and _FLOAT_TEXT.match(x.strip()):
+        x = float(x)
     if not _is_num(x):
         raise IlcConfigError(path, x, f"expected a number ({key.doc})")
     xf = float(x)

@@ -48,4 +48,14 @@ class IlcValueError(IlcError, ValueError):
 
 
 class IlcModelError(IlcError, RuntimeError):
-    """The robot description cannot be loaded or does not fit the joint list."""
+    """The robot description cannot be loaded or does not fit the joint list.
+
+    Attributes
+    ----------
+    about_joints : bool
+        True when the file is fine but the joint list does not fit it.
+    """
+
+    def __init__(self, message: str, about_joints: bool = False) -> None:
+        super().__init__(message)
+        self.about_joints = about_joints

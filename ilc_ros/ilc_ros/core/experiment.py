@@ -37,6 +37,8 @@ def build_model(cfg: dict[str, Any]) -> RobotModel:
         path = resolve_package_uri(r["urdf"], Path(cfg["config_dir"]))
         return RobotModel.from_urdf(path, r["joints"], r["gravity"])
     except IlcModelError as exc:
+        if exc.about_joints:
+            raise IlcConfigError("robot.joints", r["joints"], str(exc)) from exc
         raise IlcConfigError("robot.urdf", r["urdf"], str(exc)) from exc
 
 

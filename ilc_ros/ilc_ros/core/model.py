@@ -174,10 +174,12 @@ class RobotModel:
         names = list(full.names)
         for name in joints:
             if name not in names:
-                raise IlcModelError(f"joint {name!r} not in {path.name}; it has {names[1:]}")
+                raise IlcModelError(f"joint {name!r} not in {path.name}; it has {names[1:]}",
+                                    about_joints=True)
             j = full.joints[full.getJointId(name)]
             if j.nq != 1 or j.nv != 1:
-                raise IlcModelError(f"joint {name!r} is not 1-DOF (nq={j.nq}, nv={j.nv})")
+                raise IlcModelError(f"joint {name!r} is not 1-DOF (nq={j.nq}, nv={j.nv})",
+                                    about_joints=True)
         lock = [full.getJointId(nm) for nm in names[1:] if nm not in joints]
         model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
         model.gravity.linear = np.asarray(gravity, dtype=float)

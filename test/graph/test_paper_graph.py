@@ -1,0 +1,52 @@
+"""System tier: the paper's full experiment on the graph, and the real-time mode."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import ROOT, run_runner
+from ilc_ros.core.config import load_config
+from ilc_ros.core.metrics import PAPER_TABLE2
+from ilc_ros.offline import run_offline
+
+pytestmark = pytest.mark.graph
+
+PAPER = ROOT / "config" / "paper.yaml"
+
+
+def test_full_paper_run_in_lockstep_gives_table2(tmp_path: Path,
+                                                 ros_graph: dict[str, str]) -> None:
+    out = tmp_path / "run"
+    res = run_runner(["--mode", "lockstep", "--processes", "composed", "--config", str(PAPER),
+                      "--out", str(out), "--no-record"], env=ros_graph, timeout=1200)
+    assert res.returncode == 0, res.stdout + res.stderr
+    graph = json.loads((out / "summary.json").read_text())["trials"]
+    assert len(graph) == 11
+    offline = run_offline(load_config(PAPER))
+    for g, o in zip(graph, offline.rmse, strict=True):
+        np.testing.assert_allclose(g["rmse"], o, rtol=0, atol=1e-9)
+    before, after = np.array(PAPER_TABLE2["before"]), np.array(PAPER_TABLE2["after_10"])
+    r0, r10 = np.array(graph[0]["rmse"]), np.array(graph[10]["rmse"])
+    assert np.all(np.abs(r0 / before - 1) <= 0.30), r0
+    assert np.all((r10 >= after / 2) & (r10 <= after * 2)), r10
+    assert "paper before" in res.stdout  # the Table 2 comparison is printed
+
+
+def test_realtime_tracks_like_lockstep(tmp_path: Path, ros_graph: dict[str, str]) -> None:
+    runs = {}
+    for mode in ("lockstep", "realtime"):
+        out = tmp_path / mode
+        res = run_runner(["--mode", mode, "--processes", "composed", "--config", str(PAPER),
+                          "--iterations", "1", "--duration", "2", "--out", str(out),
+                          "--no-record"], env=ros_graph)
+        assert res.returncode == 0, res.stdout + res.stderr
+        runs[mode] = json.loads((out / "summary.json").read_text())["trials"]
+    for rt, ls in zip(runs["realtime"], runs["lockstep"], strict=True):
+        np.testing.assert_allclose(rt["rmse"], ls["rmse"], rtol=0.15)
+        # timing figures are reported (their floors are benchmarked, not asserted)
+        for key in ("on_time_fraction", "jitter_p99_ms", "latency_p50_ms"):
+            assert key in rt and np.isfinite(rt[key])
+        assert rt["samples"] == 2000
