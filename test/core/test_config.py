@@ -313,5 +313,5 @@ def test_exponent_without_a_dot_is_a_number() -> None:
     raw: dict = {}
     apply_override(raw, "plant.sensor_noise=1e-4")
     assert validate_config(raw)["plant"]["sensor_noise"] == 1e-4
-    with pytest.raises(IlcConfigError, match="plant.sensor_noise"):
+    with pytest.raises(IlcConfigError, match=r"plant\.sensor_noise"):
         validate_config({"plant": {"sensor_noise": "1e-4x"}})
