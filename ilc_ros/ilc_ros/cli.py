@@ -49,6 +49,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--discovery-range", choices=("localhost", "subnet"), default="localhost",
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default localhost)")
     ap.add_argument("--no-record", action="store_true", help="graph modes: no bags")
+    ap.add_argument("--rt-priority", type=int, default=20, metavar="P",
+                    help="realtime: run the nodes SCHED_FIFO at priority P where permitted "
+                         "(0: normal scheduling; default 20)")
     ap.add_argument("--no-report", action="store_true", help="skip the report at the end")
     ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
     ap.add_argument("--force", action="store_true",

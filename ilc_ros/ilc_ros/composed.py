@@ -13,7 +13,7 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.nodes._common import IlcNode, spin_nodes
+from ilc_ros.nodes._common import IlcNode, realtime_priority, spin_nodes
 
 __all__ = ["main", "NODE_CLASSES"]
 
@@ -42,7 +42,9 @@ def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
     mode = "hardware" if "--hardware" in argv else "sim"
+    sched = realtime_priority()
     rclpy.init(args=argv)
+    rclpy.logging.get_logger("ilc_ros").info(f"composed graph, {sched}")
     nodes: list[IlcNode] = []
     code = 0
     try:

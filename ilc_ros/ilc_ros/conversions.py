@@ -21,11 +21,12 @@ from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
-from ilc_ros.core.trajectory import ReferenceTable
+from ilc_ros.core.trajectory import Knots, ReferenceTable
 
 __all__ = [
     "NS", "stamp_ns", "ns_time", "JointMap", "JointStateWriter",
-    "reference_msg", "reference_from_msg", "feedforward_msg", "feedforward_from_msg",
+    "reference_msg", "reference_from_msg", "reference_table", "feedforward_msg",
+    "feedforward_from_msg",
     "array_crc", "event_msg", "parse_event",
 ]
 
@@ -123,32 +124,33 @@ class JointStateWriter:
         return self.msg
 
 
-def reference_msg(ref: ReferenceTable, joints: list[str], start_ns: int,
-                  period_ns: int) -> JointTrajectory:
-    """The trial's desired trajectory; ``header.stamp`` = trial start."""
+def reference_msg(knots: Knots, joints: list[str], start_ns: int) -> JointTrajectory:
+    """The trial's desired trajectory as knots; ``header.stamp`` = trial start."""
     msg = JointTrajectory()
     msg.header.stamp = ns_time(start_ns)
     msg.joint_names = joints
     pts = []
-    for i in range(ref.q.shape[0]):
+    for i in range(knots.q.shape[0]):
         p = JointTrajectoryPoint()
-        p.positions = _buf(ref.q[i])
-        p.velocities = _buf(ref.qd[i])
-        p.accelerations = _buf(ref.qdd[i])
-        t = i * period_ns
+        p.positions = _buf(knots.q[i])
+        p.velocities = _buf(knots.qd[i])
+        p.accelerations = _buf(knots.qdd[i])
+        t = int(knots.t_ns[i])
         p.time_from_start = Duration(sec=t // NS, nanosec=t % NS)
         pts.append(p)
     msg.points = pts
     return msg
 
 
-def reference_from_msg(msg: JointTrajectory, joints: list[str]) -> tuple[int, int, ReferenceTable]:
-    """``(start_ns, period_ns, table)`` from a reference message, in configured joint order.
+def reference_from_msg(msg: JointTrajectory, joints: list[str]) -> tuple[int, Knots]:
+    """``(start_ns, knots)`` from a reference message, in configured joint order.
+
+    Build the control-rate table with :meth:`ReferenceTable.from_knots`.
 
     Raises
     ------
     IlcShapeError, IlcValueError
-        Too few points, uneven time grid, missing joints or non-finite values.
+        Too few points, times not increasing from 0, missing joints or non-finite values.
     """
     jm = JointMap(joints)
     n_pts = len(msg.points)
@@ -156,14 +158,20 @@ def reference_from_msg(msg: JointTrajectory, joints: list[str]) -> tuple[int, in
         raise IlcShapeError(f"reference has {n_pts} points; needs at least 2")
     tfs = np.array([p.time_from_start.sec * NS + p.time_from_start.nanosec for p in msg.points],
                    dtype=np.int64)
-    period = int(tfs[1] - tfs[0])
-    if tfs[0] != 0 or period <= 0 or np.any(tfs != np.arange(n_pts) * period):
-        raise IlcValueError("reference points must be on a uniform grid starting at 0")
+    if tfs[0] != 0 or np.any(np.diff(tfs) <= 0):
+        raise IlcValueError("reference point times must start at 0 and increase")
     names = list(msg.joint_names)
     q = np.array([jm.take(names, p.positions, "positions") for p in msg.points])
     qd = np.array([jm.take(names, p.velocities, "velocities") for p in msg.points])
     qdd = np.array([jm.take(names, p.accelerations, "accelerations") for p in msg.points])
-    return stamp_ns(msg.header.stamp), period, ReferenceTable(tfs * 1e-9, q, qd, qdd)
+    return stamp_ns(msg.header.stamp), Knots(tfs, q, qd, qdd)
+
+
+def reference_table(msg: JointTrajectory, joints: list[str], n_samples: int,
+                    period_ns: int) -> tuple[int, ReferenceTable]:
+    """``(start_ns, table)``: the reference on the control grid announced by ``prepare``."""
+    start, knots = reference_from_msg(msg, joints)
+    return start, ReferenceTable.from_knots(knots, n_samples, period_ns)
 
 
 def feedforward_msg(tau: FloatArray) -> Float64MultiArray:

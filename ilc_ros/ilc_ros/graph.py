@@ -230,6 +230,8 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
     ros_args = ["--ros-args", "--params-file", str(params)]
     with private_domain(args.domain_id) as domain:
         env = _env(domain, args.discovery_range)
+        if mode == "realtime" and getattr(args, "rt_priority", 0) > 0:
+            env["ILC_RT_PRIORITY"] = str(args.rt_priority)
         print(f"graph: ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}, "
               f"{args.processes} processes, logs in {logs}", flush=True)
         procs: list[_Proc] = []

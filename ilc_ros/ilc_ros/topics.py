@@ -5,6 +5,8 @@ No ROS import here: the recorder, the report and the tests read these names too.
 Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON object,
 ``{"event": <kind>, "trial": <k>, ...}``. Kinds:
 
+``prepare``    trial k is coming: ``start_ns``, ``n_samples``, ``period_ns`` (the control
+               grid), ``feedforward_crc`` (CRC-32 of the memory to play)
 ``ready``      a node has the reference (and feedforward) of trial k; field ``node``
 ``start``      the manager starts trial k; field ``start_ns``
 ``started``    the simulated plant began trial k (the manager stops repeating ``start``)

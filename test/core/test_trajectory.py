@@ -163,3 +163,36 @@ def test_reference_table_uses_integer_nanosecond_times() -> None:
     np.testing.assert_array_equal(ref.q, q)
     np.testing.assert_array_equal(ref.qd, qd)
     np.testing.assert_array_equal(ref.qdd, qdd)
+
+
+def test_hermite5_reproduces_a_quintic_and_its_knots() -> None:
+    from ilc_ros.core.trajectory import Knots, ReferenceTable, hermite5
+
+    c = np.array([0.3, -1.0, 0.5, 2.0, -0.7, 0.25])  # q(t) = sum c_k t^k, degree 5
+    t_ns = np.array([0, 7_000_000, 10_000_000, 25_000_000], dtype=np.int64)  # uneven knots
+    tk = t_ns * 1e-9
+
+    def poly(t: np.ndarray, d: int) -> np.ndarray:
+        return np.polyval(np.polyder(c[::-1], d) if d else c[::-1], t)[:, None]
+
+    knots = Knots(t_ns, poly(tk, 0), poly(tk, 1), poly(tk, 2))
+    t = np.linspace(0.0, tk[-1], 101)
+    q, qd, qdd = hermite5(knots, t)
+    np.testing.assert_allclose(q, poly(t, 0), atol=1e-13)
+    np.testing.assert_allclose(qd, poly(t, 1), atol=1e-10)
+    np.testing.assert_allclose(qdd, poly(t, 2), atol=1e-7)
+    table = ReferenceTable.from_knots(knots, 3, 10_000_000)  # samples 0, 10, 20 ms
+    assert table.q[0, 0] == knots.q[0, 0] and table.q[1, 0] == knots.q[2, 0]
+    with pytest.raises(IlcValueError):
+        ReferenceTable.from_knots(knots, 4, 10_000_000)  # 30 ms is past the last knot
+
+
+def test_knots_at_100_hz_match_the_sine_to_rounding() -> None:
+    from ilc_ros.core.trajectory import Knots, ReferenceTable
+
+    traj = SineTrajectory([2.0, 0.8], [0.4, 1.5])
+    knots = Knots.sample(traj, 19_999_000_000, 10_000_000)
+    table = ReferenceTable.from_knots(knots, 20_000, 1_000_000)
+    exact = ReferenceTable.sample(traj, 20_000, 1_000_000)
+    assert np.max(np.abs(table.q - exact.q)) < 1e-12
+    assert np.max(np.abs(table.qdd - exact.qdd)) < 1e-8

@@ -153,7 +153,9 @@ def test_reference_errors(tmp_path: Path) -> None:
         read_trial_bag(_write(tmp_path / "trial_0002", msgs2, 0))
 
 
-def test_uneven_reference_grid_is_rejected(tmp_path: Path) -> None:
+def test_reference_short_of_the_trial_is_rejected(tmp_path: Path) -> None:
+    # /ilc/reference carries knots; the trial's grid (0.5 s at 1 kHz, from the bag's
+    # config) must lie inside them.
     from rclpy.serialization import serialize_message
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -164,7 +166,7 @@ def test_uneven_reference_grid_is_rejected(tmp_path: Path) -> None:
         p.time_from_start.nanosec = t_ns
         m.points.append(p)
     bag = _write(tmp_path / "trial_0000", [(tp.REFERENCE, serialize_message(m), 1, 0)], 0)
-    with pytest.raises(BagError, match="point 2"):
+    with pytest.raises(BagError, match="outside the knots"):
         read_trial_bag(bag)
 
 

@@ -78,6 +78,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "duration": Key("float", 20.0, "trial length [s]", lo=0.0, positive=True),
         "rate": Key("float", 1000.0, "control rate [Hz]", lo=1.0, hi=20000.0),
         "iterations": Key("int", 10, "learning iterations: trials 0..N are run", lo=0),
+        "reference_rate": Key("float", 100.0, "knot rate of /ilc/reference; the control grid "
+                              "is quintic-Hermite interpolated from the knots [Hz]", lo=0.0,
+                              positive=True),
     },
     "controller": {
         "kp": Key("vec", [8.0] * 4, "proportional gain [N·m/rad]", lo=0.0),

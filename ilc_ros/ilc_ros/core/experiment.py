@@ -22,7 +22,13 @@ from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, Robust
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.core.model import RobotModel, resolve_package_uri
 from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
-from ilc_ros.core.trajectory import ReferenceTable, SampledTrajectory, SineTrajectory, Trajectory
+from ilc_ros.core.trajectory import (
+    Knots,
+    ReferenceTable,
+    SampledTrajectory,
+    SineTrajectory,
+    Trajectory,
+)
 
 __all__ = [
     "Experiment", "TrialData", "build_model", "build_trajectory", "build_plant", "build_pd",
@@ -165,7 +171,12 @@ class Experiment:
         self.n = self.model.n
         self.effort_limit = np.asarray(cfg["robot"]["effort_limit"], dtype=np.float64)
         self.trajectory = build_trajectory(cfg)
-        self.ref = ReferenceTable.sample(self.trajectory, self.n_samples, self.period_ns)
+        # The reference travels as knots (see Knots); offline builds its table from the
+        # same knots the nodes receive, so both hold the same numbers.
+        knot_ns = round(1e9 / float(tr["reference_rate"]))
+        self.knots = Knots.sample(self.trajectory, (self.n_samples - 1) * self.period_ns,
+                                  knot_ns)
+        self.ref = ReferenceTable.from_knots(self.knots, self.n_samples, self.period_ns)
         self._check_limits()
         self.tau_id = inverse_dynamics_table(self.model, self.ref)
 

@@ -19,7 +19,8 @@ from scipy.interpolate import make_smoothing_spline
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
 
-__all__ = ["Trajectory", "SineTrajectory", "SampledTrajectory", "ReferenceTable"]
+__all__ = ["Trajectory", "SineTrajectory", "SampledTrajectory", "ReferenceTable", "Knots",
+           "hermite5"]
 
 
 class Trajectory(Protocol):
@@ -177,6 +178,96 @@ class ReferenceTable:
         Times are formed from integer nanoseconds so that a node, which receives
         integer stamps, computes bit-identical times.
         """
-        t = np.asarray(np.arange(n_samples, dtype=np.int64) * period_ns * 1e-9, dtype=np.float64)
+        t = _grid(n_samples, period_ns)
         q, qd, qdd = traj.evaluate(t)
         return cls(t, q, qd, qdd)
+
+    @classmethod
+    def from_knots(cls, knots: Knots, n_samples: int, period_ns: int) -> ReferenceTable:
+        """The control grid ``t_i = i * period_ns`` interpolated from ``knots`` (quintic Hermite).
+
+        This is how every consumer of a trial's reference builds its table, offline and in
+        the nodes alike, so all of them hold bit-identical numbers.
+
+        Raises
+        ------
+        IlcValueError
+            If the grid reaches past the last knot.
+        """
+        t = _grid(n_samples, period_ns)
+        q, qd, qdd = hermite5(knots, t)
+        return cls(t, q, qd, qdd)
+
+
+def _grid(n_samples: int, period_ns: int) -> FloatArray:
+    return np.asarray(np.arange(n_samples, dtype=np.int64) * period_ns * 1e-9, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class Knots:
+    """A trajectory's position, velocity and acceleration at coarse knot times.
+
+    What ``/ilc/reference`` carries: at 100 Hz a 20 s trial is 2,001 points, against
+    20,000 at the control rate, whose deserialisation in Python stalled a 1 kHz loop for
+    hundreds of milliseconds. Quintic Hermite interpolation matches q, q̇ and q̈ at both
+    ends of each interval, so a smooth trajectory is reproduced to rounding
+    (error O(h⁶ q⁽⁶⁾): about 1e-15 rad for eq. 33 at 100 Hz).
+
+    Attributes
+    ----------
+    t_ns : (K,) int64 ndarray [ns]
+        Knot times from the trial start, increasing, ``t_ns[0] = 0``.
+    q, qd, qdd : (K, n) ndarray [rad, rad/s, rad/s²]
+    """
+
+    t_ns: np.ndarray
+    q: FloatArray
+    qd: FloatArray
+    qdd: FloatArray
+
+    @classmethod
+    def sample(cls, traj: Trajectory, duration_ns: int, knot_period_ns: int) -> Knots:
+        """Knots every ``knot_period_ns`` from 0 up to (at least) ``duration_ns``."""
+        if knot_period_ns <= 0 or duration_ns < 0:
+            raise IlcValueError("knot period must be > 0 and duration >= 0")
+        k = -(-duration_ns // knot_period_ns) + 1
+        t_ns = np.arange(k, dtype=np.int64) * knot_period_ns
+        q, qd, qdd = traj.evaluate(np.asarray(t_ns * 1e-9, dtype=np.float64))
+        return cls(t_ns, q, qd, qdd)
+
+
+def hermite5(knots: Knots, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Quintic Hermite interpolation of ``knots`` at times ``t`` (M,) [s].
+
+    Returns
+    -------
+    q, qd, qdd : (M, n) ndarray
+
+    Raises
+    ------
+    IlcValueError
+        If a time lies outside the knots.
+    """
+    tk = np.asarray(knots.t_ns * 1e-9, dtype=np.float64)
+    tt = _times(t)
+    if tt.size and (tt.min() < tk[0] or tt.max() > tk[-1]):
+        raise IlcValueError(f"times [{tt.min()}, {tt.max()}] s outside the knots "
+                            f"[{tk[0]}, {tk[-1]}] s")
+    j = np.clip(np.searchsorted(tk, tt, side="right") - 1, 0, len(tk) - 2)
+    h = (tk[j + 1] - tk[j])[:, None]
+    s = ((tt - tk[j])[:, None]) / h
+    s2, s3 = s * s, s * s * s
+    s4, s5 = s3 * s, s3 * s2
+    p0, p1 = knots.q[j], knots.q[j + 1]
+    v0, v1 = knots.qd[j] * h, knots.qd[j + 1] * h
+    a0, a1 = knots.qdd[j] * h * h, knots.qdd[j + 1] * h * h
+    q = (p0 * (1 - 10 * s3 + 15 * s4 - 6 * s5) + v0 * (s - 6 * s3 + 8 * s4 - 3 * s5)
+         + a0 * (0.5 * s2 - 1.5 * s3 + 1.5 * s4 - 0.5 * s5) + a1 * (0.5 * s3 - s4 + 0.5 * s5)
+         + v1 * (-4 * s3 + 7 * s4 - 3 * s5) + p1 * (10 * s3 - 15 * s4 + 6 * s5))
+    dq = (p0 * (-30 * s2 + 60 * s3 - 30 * s4) + v0 * (1 - 18 * s2 + 32 * s3 - 15 * s4)
+          + a0 * (s - 4.5 * s2 + 6 * s3 - 2.5 * s4) + a1 * (1.5 * s2 - 4 * s3 + 2.5 * s4)
+          + v1 * (-12 * s2 + 28 * s3 - 15 * s4) + p1 * (30 * s2 - 60 * s3 + 30 * s4))
+    ddq = (p0 * (-60 * s + 180 * s2 - 120 * s3) + v0 * (-36 * s + 96 * s2 - 60 * s3)
+           + a0 * (1 - 9 * s + 18 * s2 - 10 * s3) + a1 * (3 * s - 12 * s2 + 10 * s3)
+           + v1 * (-24 * s + 84 * s2 - 60 * s3) + p1 * (60 * s - 180 * s2 + 120 * s3))
+    return np.asarray(q), np.asarray(dq / h), np.asarray(ddq / (h * h))

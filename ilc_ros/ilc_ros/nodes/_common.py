@@ -7,6 +7,7 @@ same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -148,17 +149,35 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     return max((n.exit_code or 0) for n in nodes)
 
 
+def realtime_priority() -> str:
+    """Apply ``ILC_RT_PRIORITY`` (SCHED_FIFO priority, set by the runner in real time).
+
+    Called before ``rclpy.init`` so the middleware's threads inherit the policy. Returns
+    what happened, for the log; a refusal (no CAP_SYS_NICE) leaves normal scheduling.
+    """
+    prio = int(os.environ.get("ILC_RT_PRIORITY", "0") or 0)
+    if prio <= 0:
+        return "normal scheduling"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {prio} refused ({exc}); normal scheduling"
+    return f"SCHED_FIFO priority {prio}"
+
+
 def node_main(factory: Callable[[], IlcNode], args: list[str] | None = None) -> int:
     """The Jazzy ``main()`` idiom for one node; returns the process exit code.
 
     A bad parameter (:class:`IlcConfigError`) is logged as one line naming it, and the
     process exits with 2.
     """
+    sched = realtime_priority()
     rclpy.init(args=args)
     node: IlcNode | None = None
     code = 0
     try:
         node = factory()
+        node.get_logger().debug(sched)
         code = spin_nodes([node])
     except IlcConfigError as exc:
         rclpy.logging.get_logger("ilc_ros").fatal(f"bad parameter {exc}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -58,7 +59,7 @@ class TrialClock:
             return np.asarray(table[i])
         return np.asarray(table[i] + frac * (table[i + 1] - table[i]))
 
-    def matches(self, event: dict[str, object]) -> bool:
+    def matches(self, event: dict[str, Any]) -> bool:
         """Whether a ``prepare`` event announces this very trial."""
         return event.get("trial") == self.trial and event.get("start_ns") == self.start_ns
 

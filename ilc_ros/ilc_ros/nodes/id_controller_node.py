@@ -9,6 +9,7 @@ with the nominal model (feedforward depends on trial time only); per
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from sensor_msgs.msg import JointState
@@ -20,7 +21,7 @@ from ilc_ros.conversions import (
     JointStateWriter,
     event_msg,
     parse_event,
-    reference_from_msg,
+    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.checks import FloatArray
@@ -40,7 +41,7 @@ class IdControllerNode(IlcNode):
         self.model = build_model(self.cfg)
         self.trial: TrialClock | None = None
         self.table: FloatArray | None = None
-        self.pending: dict[str, object] | None = None
+        self.pending: dict[str, Any] | None = None
         self.ref_msg: JointTrajectory | None = None
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
@@ -69,7 +70,7 @@ class IdControllerNode(IlcNode):
         elif ev["event"] == "shutdown":
             self.finish(0)
 
-    def _is_current(self, ev: dict[str, object]) -> bool:
+    def _is_current(self, ev: dict[str, Any]) -> bool:
         return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
@@ -77,7 +78,8 @@ class IdControllerNode(IlcNode):
         if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
             return
         try:
-            start, period, ref = reference_from_msg(msg, self.joints)
+            period = int(ev["period_ns"])
+            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), period)
             # The same table for the same reference: reuse it across trials.
             old = self.trial.ref if self.trial is not None else None
             if self.table is None or old is None or not all(
@@ -87,7 +89,7 @@ class IdControllerNode(IlcNode):
         except IlcError as exc:
             self.get_logger().error(f"bad reference for trial {ev['trial']}: {exc}")
             return
-        self.trial = TrialClock(int(ev["trial"]), start, period, ref)  # type: ignore[arg-type]
+        self.trial = TrialClock(int(ev["trial"]), start, period, ref)
         self.pending = None
         self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
 
@@ -102,7 +104,7 @@ class IdControllerNode(IlcNode):
         if loc is not None:
             self.pub.publish(self.out.effort(ns, tr.row(table, *loc)))
 
-    def _publish_first(self, ev: dict[str, object]) -> None:
+    def _publish_first(self, ev: dict[str, Any]) -> None:
         tr, table = self.trial, self.table
         if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial \
                 and self.first_sent != tr.trial:

@@ -9,6 +9,7 @@ the manager ends the trial applies the learning law and publishes the result on
 from __future__ import annotations
 
 import time
+from typing import Any
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -25,7 +26,7 @@ from ilc_ros.conversions import (
     feedforward_from_msg,
     feedforward_msg,
     parse_event,
-    reference_from_msg,
+    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.checks import FloatArray
@@ -50,7 +51,7 @@ class IlcControllerNode(IlcNode):
         self.trial: TrialClock | None = None
         self.memory: FloatArray | None = None
         self.fb: FloatArray | None = None
-        self.pending: dict[str, object] | None = None
+        self.pending: dict[str, Any] | None = None
         self.ending: tuple[int, float] | None = None
         self.ref_msg: JointTrajectory | None = None
         self.ff_msg: Float64MultiArray | None = None
@@ -99,7 +100,7 @@ class IlcControllerNode(IlcNode):
         elif kind == "shutdown":
             self.finish(0)
 
-    def _is_current(self, ev: dict[str, object]) -> bool:
+    def _is_current(self, ev: dict[str, Any]) -> bool:
         return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
@@ -112,13 +113,14 @@ class IlcControllerNode(IlcNode):
             memory = feedforward_from_msg(ff_msg)
             if array_crc(memory) != ev["feedforward_crc"]:
                 return  # an older memory; the one announced is still on its way
-            start, period, ref = reference_from_msg(ref_msg, self.joints)
+            period = int(ev["period_ns"])
+            start, ref = reference_table(ref_msg, self.joints, int(ev["n_samples"]), period)
             if memory.shape != ref.q.shape:
                 raise IlcError(f"feedforward {memory.shape} does not fit the grid {ref.q.shape}")
         except IlcError as exc:
             self.get_logger().error(f"bad input for trial {ev['trial']}: {exc}")
             return
-        self.trial = TrialClock(int(ev["trial"]), start, period, ref)  # type: ignore[arg-type]
+        self.trial = TrialClock(int(ev["trial"]), start, period, ref)
         self.memory = memory
         self.fb = np.full_like(memory, np.nan)
         self.pending = None

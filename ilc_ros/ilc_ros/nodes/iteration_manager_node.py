@@ -66,7 +66,7 @@ class IterationManagerNode(IlcNode):
         self.monitor = self.exp.make_monitor()
         self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
                                   iterations=self.iterations)
-        self.ref_msg = reference_msg(self.exp.ref, self.joints, 0, self.exp.period_ns)
+        self.ref_msg = reference_msg(self.exp.knots, self.joints, 0)
         self.memory = self.exp.zero_memory()
         self.best_memory = self.memory
         self.learned: np.ndarray | None = None
@@ -114,7 +114,7 @@ class IterationManagerNode(IlcNode):
                           f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
             elif now - self.last_send > RESEND:
                 self.send("prepare", start_ns=self.start_ns, n_samples=self.exp.n_samples,
-                          feedforward_crc=array_crc(self.memory))
+                          period_ns=self.exp.period_ns, feedforward_crc=array_crc(self.memory))
         elif self.state == "running" and now - self.last_send > RESEND and \
                 self.mode != "hardware" and not self.plant_started:
             self.send("start", start_ns=self.start_ns)

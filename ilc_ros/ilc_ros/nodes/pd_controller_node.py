@@ -6,6 +6,8 @@ stamped with the sample it answers. This is the critical path: plant -> PD -> mi
 
 from __future__ import annotations
 
+from typing import Any
+
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
@@ -16,7 +18,7 @@ from ilc_ros.conversions import (
     JointStateWriter,
     event_msg,
     parse_event,
-    reference_from_msg,
+    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.errors import IlcError
@@ -33,7 +35,7 @@ class PdControllerNode(IlcNode):
         self.pd = build_pd(self.cfg)
         self.jmap = JointMap(self.joints)
         self.trial: TrialClock | None = None
-        self.pending: dict[str, object] | None = None
+        self.pending: dict[str, Any] | None = None
         self.rejected = 0
         self.out = JointStateWriter(self.joints)
         self.pub = self.create_publisher(JointState, topics.EFFORT_FB, STATE_QOS)
@@ -59,7 +61,7 @@ class PdControllerNode(IlcNode):
         elif ev["event"] == "shutdown":
             self.finish(0)
 
-    def _is_current(self, ev: dict[str, object]) -> bool:
+    def _is_current(self, ev: dict[str, Any]) -> bool:
         return self.trial is not None and self.pending is None and self.trial.matches(ev)
 
     def _try_ready(self) -> None:
@@ -67,11 +69,12 @@ class PdControllerNode(IlcNode):
         if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
             return
         try:
-            start, period, ref = reference_from_msg(msg, self.joints)
+            period = int(ev["period_ns"])
+            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), period)
         except IlcError as exc:
             self.get_logger().error(f"bad reference for trial {ev['trial']}: {exc}")
             return
-        self.trial = TrialClock(int(ev["trial"]), start, period, ref)  # type: ignore[arg-type]
+        self.trial = TrialClock(int(ev["trial"]), start, period, ref)
         self.pd.reset(ref.qd[0])
         self.pending = None
         self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))

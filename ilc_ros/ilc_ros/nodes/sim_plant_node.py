@@ -18,8 +18,10 @@ on the critical path).
 from __future__ import annotations
 
 import gc
+import os
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -36,7 +38,7 @@ from ilc_ros.conversions import (
     event_msg,
     feedforward_msg,
     parse_event,
-    reference_from_msg,
+    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.checks import FloatArray, as_vector
@@ -57,7 +59,7 @@ class SimPlantNode(IlcNode):
         self.plant = build_plant(self.cfg, build_model(self.cfg), self.period_ns * 1e-9)
         self.step_timeout = float(self.cfg["graph"]["step_timeout"])
         self.ref_msg: JointTrajectory | None = None
-        self.prepared: dict[str, object] | None = None
+        self.prepared: dict[str, Any] | None = None
         self.trial = -1
         self.started = -1
         self.start_ns = 0
@@ -107,11 +109,11 @@ class SimPlantNode(IlcNode):
             resp.success, resp.message = False, "no reference for the prepared trial yet"
             return resp
         try:
-            start, _, ref = reference_from_msg(msg, self.joints)
+            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), self.period_ns)
         except IlcError as exc:
             resp.success, resp.message = False, f"bad reference: {exc}"
             return resp
-        self.trial, self.start_ns, self.n_samples = int(ev["trial"]), start, ref.q.shape[0]  # type: ignore[call-overload]
+        self.trial, self.start_ns, self.n_samples = int(ev["trial"]), start, ref.q.shape[0]
         self.plant.reset(ref.q[0], ref.qd[0], self.trial)
         self.i, self.latest_cmd, self.waiting_since = -1, None, None
         resp.success, resp.message = True, f"trial {self.trial} reset at q_d(0)"
@@ -197,6 +199,11 @@ class SimPlantNode(IlcNode):
                      "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
                      "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
                      "answered_fraction": lat.size / len(self.pub_wall)}
+        if os.environ.get("ILC_TIMING_DUMP") and self.pub_wall:
+            stamps = self.start_ns + np.arange(len(self.pub_wall)) * self.period_ns
+            ans = [self.answered.get(int(s), np.nan) for s in stamps]
+            np.save(f"{os.environ['ILC_TIMING_DUMP']}_{self.trial}.npy",
+                    np.array([self.pub_wall, ans]))
         self.i, self.deadline, self.waiting_since = -1, None, None
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.

@@ -36,7 +36,9 @@ from rosbags.typesys import Stores, get_typestore
 
 from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.errors import IlcError
 from ilc_ros.core.metrics import rmse
+from ilc_ros.core.trajectory import Knots, ReferenceTable
 from ilc_ros.recording.writer import (
     BAG_METADATA,
     CONFIG_ATTACHMENT,
@@ -344,28 +346,56 @@ def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
     return out
 
 
-def _reference(msg: Any) -> tuple[list[str], int, int, np.ndarray, np.ndarray, np.ndarray]:
+def _reference(msg: Any, grid: tuple[int, int] | None
+               ) -> tuple[list[str], int, int, np.ndarray, np.ndarray, np.ndarray]:
+    """Joints, start, period and the reference on the control grid.
+
+    ``/ilc/reference`` carries knots; ``grid = (n_samples, period_ns)`` (from the bag's
+    configuration) says where the control samples lie, and the table is built with the
+    same :meth:`ReferenceTable.from_knots` the runner used, so it is bit-identical. Without
+    a grid the points themselves must be the grid (uniform, from 0).
+    """
     joints = [str(j) for j in msg.joint_names]
     pts = msg.points
-    n_s, n = len(pts), len(joints)
-    if n == 0 or n_s < 2:
-        raise BagError(f"{tp.REFERENCE}: needs joints and >= 2 points, has {n} and {n_s}")
-    period = _stamp_ns(pts[1].time_from_start)
-    if period <= 0:
-        raise BagError(f"{tp.REFERENCE}: point 1 at {period} ns, not after point 0")
-    q = np.empty((n_s, n))
-    qd = np.empty((n_s, n))
-    qdd = np.empty((n_s, n))
+    n_k, n = len(pts), len(joints)
+    if n == 0 or n_k < 2:
+        raise BagError(f"{tp.REFERENCE}: needs joints and >= 2 points, has {n} and {n_k}")
+    t_ns = np.array([_stamp_ns(p.time_from_start) for p in pts], dtype=np.int64)
+    if t_ns[0] != 0 or np.any(np.diff(t_ns) <= 0):
+        raise BagError(f"{tp.REFERENCE}: point times must start at 0 and increase")
+    q = np.empty((n_k, n))
+    qd = np.empty((n_k, n))
+    qdd = np.empty((n_k, n))
     for i, p in enumerate(pts):
-        if _stamp_ns(p.time_from_start) != i * period:
-            raise BagError(f"{tp.REFERENCE}: point {i} at {_stamp_ns(p.time_from_start)} ns, "
-                           f"not {i} * {period} ns")
         for dst, src, what in ((q, p.positions, "positions"), (qd, p.velocities, "velocities"),
                                (qdd, p.accelerations, "accelerations")):
             if len(src) != n:
                 raise BagError(f"{tp.REFERENCE}: point {i} has {len(src)} {what} for {n} joints")
             dst[i] = src
-    return joints, _stamp_ns(msg.header.stamp), period, q, qd, qdd
+    start = _stamp_ns(msg.header.stamp)
+    uniform = bool(np.all(t_ns == np.arange(n_k) * t_ns[1]))
+    if grid is None or (uniform and int(t_ns[1]) == grid[1]):  # points on the control grid
+        period = int(t_ns[1])
+        if not uniform:
+            raise BagError(f"{tp.REFERENCE}: points are not a uniform grid and the bag has no "
+                           "trial configuration to say where the samples lie")
+        return joints, start, period, q, qd, qdd
+    n_s, period = grid
+    try:
+        table = ReferenceTable.from_knots(Knots(t_ns, q, qd, qdd), n_s, period)
+    except IlcError as exc:
+        raise BagError(f"{tp.REFERENCE}: {exc}") from exc
+    return joints, start, period, table.q, table.qd, table.qdd
+
+
+def _grid_of(config: dict[str, Any]) -> tuple[int, int] | None:
+    """``(n_samples, period_ns)`` of a trial from its configuration, as Experiment forms them."""
+    try:
+        rate = float(config["trial"]["rate"])
+        duration = float(config["trial"]["duration"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return round(duration * rate), round(1e9 / rate)
 
 
 def _matrix(msg: Any, n_s: int, n: int, topic: str) -> np.ndarray:
@@ -471,7 +501,7 @@ class _Bag:
                                f"start_ns {start_ns_ev}")
             ref_msg = match[-1]
         (self.joints, self.start_ns, self.period_ns, self.q_des, self.qd_des,
-         self.qdd_des) = _reference(ref_msg)
+         self.qdd_des) = _reference(ref_msg, _grid_of(self.config))
         self.n_samples, self.n = self.q_des.shape
         self.grid = _Grid(self.start_ns, self.period_ns, self.n_samples, self.joints)
 
