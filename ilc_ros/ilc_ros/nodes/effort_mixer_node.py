@@ -94,17 +94,20 @@ class EffortMixerNode(IlcNode):
 
     def on_contribution(self, k: int, msg: JointState) -> None:
         ns = stamp_ns(msg.header.stamp)
-        if ns <= self.last_ns:
-            return
         try:
             tau = self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
             self.get_logger().warn(f"rejected {SOURCES[k]}: {exc}", throttle_duration_sec=1.0)
             return
+        # Liveness first: while the arm is held every sample is answered by the hold, so
+        # a late answer must still count as a sign of life or the hold would never end.
         self.last_seen[k] = time.monotonic()
         if self.stale[k]:
             self.stale[k] = False
+            self.hold_q = None
             self.get_logger().info(f"{SOURCES[k]} is back")
+        if ns <= self.last_ns:
+            return
         slot = self.buf.setdefault(ns, [None, None, None])
         slot[k] = tau
         self._try_emit(ns)
