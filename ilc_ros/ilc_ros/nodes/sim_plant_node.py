@@ -18,7 +18,6 @@ on the critical path).
 from __future__ import annotations
 
 import gc
-import os
 import time
 from pathlib import Path
 from typing import Any
@@ -199,11 +198,6 @@ class SimPlantNode(IlcNode):
                      "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
                      "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
                      "answered_fraction": lat.size / len(self.pub_wall)}
-        if os.environ.get("ILC_TIMING_DUMP") and self.pub_wall:
-            stamps = self.start_ns + np.arange(len(self.pub_wall)) * self.period_ns
-            ans = [self.answered.get(int(s), np.nan) for s in stamps]
-            np.save(f"{os.environ['ILC_TIMING_DUMP']}_{self.trial}.npy",
-                    np.array([self.pub_wall, ans]))
         self.i, self.deadline, self.waiting_since = -1, None, None
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.
