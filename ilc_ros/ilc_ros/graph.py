@@ -82,10 +82,14 @@ def private_domain(requested: int | None) -> Iterator[int]:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError:
-            fh.close()
             if requested is not None:
-                raise GraphError(f"ROS_DOMAIN_ID {d} is held by another ilc_ros run") from None
-            continue
+                # The user named this domain (a real robot's, or one a test shares with a
+                # stand-in arm): their choice stands, but say that it is shared.
+                print(f"warning: ROS_DOMAIN_ID {d} is also in use by another ilc_ros run "
+                      "on this machine", file=sys.stderr)
+            else:
+                fh.close()
+                continue
         if requested is None and _domain_busy(d):
             fh.close()
             continue
@@ -312,7 +316,8 @@ def _watch(procs: list[_Proc], out: Path, quiet: bool) -> int:
     shown = 0
     while True:
         shown = _print_progress(out, shown, quiet)
-        for pr in procs:
+        # The manager first: when it fails, the others' exits are its consequence.
+        for pr in [manager, *(p for p in procs if p is not manager)]:
             rc = pr.p.poll()
             if rc is None or (pr is not manager and rc == 0 and _finished(out)):
                 continue

@@ -68,6 +68,11 @@ def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plan
         true = true.with_payload(p["payload_mass"], p["payload_frame"], p["payload_com"])
     except IlcModelError as exc:
         raise IlcConfigError("plant.payload_frame", p["payload_frame"], str(exc)) from exc
+    if any(p["armature"]):
+        # Pinocchio's ABA includes the armature: the gearbox's reflected rotor inertia.
+        arm = np.empty(true.n)
+        arm[true._idx] = p["armature"]
+        true.model.armature = arm
     return Plant(
         true,
         period,

@@ -26,7 +26,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.conversions import event_msg, parse_event
 from ilc_ros.core.config import SCHEMA
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.recording.writer import TrialBagWriter
 
@@ -104,6 +104,8 @@ class BagRecorderNode(IlcNode):
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         kind, k = ev["event"], int(ev["trial"])
+        if kind == "prepare" and ev.get("homing"):
+            return  # a real arm's move to q_d(0) belongs to no trial's bag
         if kind == "prepare":
             if k != self.trial:
                 self.close()
@@ -122,8 +124,14 @@ class BagRecorderNode(IlcNode):
 
     def open(self, k: int) -> None:
         self.trial, self.ended, self.closing_at = k, False, None
-        self.writer = TrialBagWriter(self.bags / f"trial_{k:04d}", self.recorded,
-                                     self.config_yaml, latched=topics.LATCHED_TOPICS, trial=k)
+        latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
+        try:
+            self.writer = TrialBagWriter(self.bags / f"trial_{k:04d}", self.recorded,
+                                         self.config_yaml, latched=latched, trial=k)
+        except IlcError as exc:
+            self.get_logger().fatal(f"trial {k}: cannot open its bag: {exc}")
+            self.finish(1)
+            return
         # The trial's latched inputs usually arrived before its prepare event.
         for topic in (topics.REFERENCE, topics.FEEDFORWARD):
             if topic in self.latest:

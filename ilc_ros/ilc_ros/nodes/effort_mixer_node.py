@@ -55,6 +55,7 @@ class EffortMixerNode(IlcNode):
         self.last_emit = time.monotonic()
         self.js_time = 0.0
         self.first_js: float | None = None
+        self.window = (0, 0)  # [start, end) stamps of the running trial [ns]
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
@@ -68,7 +69,12 @@ class EffortMixerNode(IlcNode):
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
-        if ev["event"] == "prepare":
+        if ev["event"] == "start":
+            n = int(ev.get("n_samples", 0))
+            self.window = (int(ev["start_ns"]), int(ev["start_ns"]) + n * int(
+                ev.get("period_ns", 0)))
+            self.hold_q = None
+        elif ev["event"] == "prepare":
             self.buf.clear()
             self.last_ns = -1
             self.last_seen = [time.monotonic()] * 3
@@ -85,7 +91,14 @@ class EffortMixerNode(IlcNode):
         except IlcError as exc:
             self.get_logger().warn(f"rejected /joint_states: {exc}", throttle_duration_sec=1.0)
             return
-        self.state = (stamp_ns(msg.header.stamp), q, v)
+        ns = stamp_ns(msg.header.stamp)
+        self.state = (ns, q, v)
+        if self.mode == "hardware" and not self.window[0] <= ns < self.window[1]:
+            # Between trials a real arm is held (PD plus gravity where it stopped), not
+            # left to the last command.
+            if ns > self.last_ns:
+                self._emit(ns, self._hold_effort())
+            return
         self.js_time = time.monotonic()
         if self.first_js is None:
             self.first_js = self.js_time

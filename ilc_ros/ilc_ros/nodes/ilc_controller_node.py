@@ -94,7 +94,7 @@ class IlcControllerNode(IlcNode):
             self.first_sent = self.trial.trial  # a repeated start must not repeat sample 0
             self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
-            if ev.get("status") != "aborted":
+            if ev.get("status") not in ("aborted", "homing"):
                 self.ending = (self.trial.trial, time.monotonic())
                 self._check_end()
         elif kind == "shutdown":

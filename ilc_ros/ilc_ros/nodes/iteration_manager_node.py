@@ -40,6 +40,7 @@ from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._hardware import HardwarePhase
 from ilc_ros.summary import RunSummary, save_memory
 
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
@@ -92,6 +93,8 @@ class IterationManagerNode(IlcNode):
             self.create_subscription(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                      self.on_true_trajectory, LATCHED_QOS)
         self.plant_done = self.got_truth = self.plant_started = False
+        self.hw = HardwarePhase(self.exp, self.cfg)
+        self.phase_n, self.phase_crc = self.exp.n_samples, 0
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
@@ -106,18 +109,21 @@ class IterationManagerNode(IlcNode):
         if self.state == "idle":
             self.prepare()
         elif self.state == "preparing":
-            if self.ready >= self.needed:
+            needed = set(CONTROLLERS) if self.hw.homing else self.needed
+            if self.ready >= needed:
                 self.reset_plant() if self.mode != "hardware" else self.start()
             elif now - self.since > self.cfg["graph"]["ready_timeout"]:
-                missing = sorted(self.needed - self.ready)
+                missing = sorted(needed - self.ready)
                 self.fail(f"trial {self.k}: no 'ready' from {missing} within "
                           f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
             elif now - self.last_send > RESEND:
-                self.send("prepare", start_ns=self.start_ns, n_samples=self.exp.n_samples,
-                          period_ns=self.exp.period_ns, feedforward_crc=array_crc(self.memory))
+                self.send("prepare", start_ns=self.start_ns, n_samples=self.phase_n,
+                          period_ns=self.exp.period_ns, feedforward_crc=self.phase_crc,
+                          homing=self.hw.homing)
         elif self.state == "running" and now - self.last_send > RESEND and \
                 self.mode != "hardware" and not self.plant_started:
-            self.send("start", start_ns=self.start_ns)
+            self.send("start", start_ns=self.start_ns, n_samples=self.phase_n,
+                      period_ns=self.exp.period_ns)
         elif self.state == "learning" and now - self.last_send > 3 * RESEND:
             self.send("end", status="learning", resend=True)
         elif self.state == "closing" and now - self.since > 0.5:
@@ -128,19 +134,49 @@ class IterationManagerNode(IlcNode):
         self.last_send = time.monotonic()
 
     def prepare(self) -> None:
-        if self.mode == "realtime":
+        if self.mode == "hardware" and not self.hw.homed:
+            self.prepare_homing()
+            return
+        self.hw.homing = False
+        if self.mode == "hardware":
+            if self.hw.latest is None:
+                return
+            self.start_ns = self.hw.latest[0] + round(self.cfg["hardware"]["start_lead"] * NS)
+        elif self.mode == "realtime":
             self.start_ns = time.time_ns() + round(self.cfg["graph"]["realtime_lead"] * NS)
         else:  # a fresh whole second of simulated time, 1 s after the previous trial
             end = self.start_ns + self.exp.n_samples * self.exp.period_ns
             self.start_ns = (math.ceil(end / NS) + 1) * NS
         self.ref_msg.header.stamp = ns_time(self.start_ns)
         save_memory(self.out, self.k, self.memory)
-        self.ref_pub.publish(self.ref_msg)
-        self.ff_pub.publish(feedforward_msg(self.memory))
+        self.publish_phase(self.ref_msg, self.memory)
         self.ready.clear()
         self.q[:] = np.nan
         self.plant_done = self.got_truth = self.plant_started = False
         self.learned = None
+        self.goto("preparing")
+
+    def publish_phase(self, ref: JointTrajectory, memory: np.ndarray) -> None:
+        self.ref_pub.publish(ref)
+        self.ff_pub.publish(feedforward_msg(memory))
+        self.phase_n, self.phase_crc = memory.shape[0], array_crc(memory)
+
+    def prepare_homing(self) -> None:
+        """Hardware: a quintic move to q_d(0) and a hold, run as a trial (A2)."""
+        plan = self.hw.plan_homing()
+        if plan is None:
+            if time.monotonic() - self.since > self.cfg["graph"]["ready_timeout"]:
+                self.fail(f"no {topics.JOINT_STATES} from the arm: cannot home it")
+            return
+        if self.hw.attempts > 3:
+            self.fail(f"trial {self.k}: the arm did not settle at q_d(0) in 3 homing moves")
+            return
+        knots, n_home = plan
+        self.start_ns = self.hw.latest[0] + round(  # type: ignore[index]
+            self.cfg["hardware"]["start_lead"] * NS)
+        self.publish_phase(reference_msg(knots, self.joints, self.start_ns),
+                           np.zeros((n_home, len(self.joints))))
+        self.ready.clear()
         self.goto("preparing")
 
     def reset_plant(self) -> None:
@@ -160,19 +196,35 @@ class IterationManagerNode(IlcNode):
     def start(self) -> None:
         self.t_wall = time.perf_counter()
         self.goto("running")
-        self.send("start", start_ns=self.start_ns)
+        self.send("start", start_ns=self.start_ns, n_samples=self.phase_n,
+                  period_ns=self.exp.period_ns)
 
     def on_sample(self, msg: JointState) -> None:
-        if self.state != "running":
-            return
-        i, rem = divmod(stamp_ns(msg.header.stamp) - self.start_ns, self.exp.period_ns)
-        if rem or not 0 <= i < self.exp.n_samples:
-            return
+        """Hardware: homing progress, and the samples a trial is scored on."""
+        ns = stamp_ns(msg.header.stamp)
         try:
-            self.q[i] = self.jmap.take(msg.name, msg.position, "position")
+            q = self.jmap.take(msg.name, msg.position, "position")
+            v = self.jmap.take(msg.name, msg.velocity, "velocity")
         except IlcError as exc:
             self.get_logger().warn(f"rejected sample: {exc}", throttle_duration_sec=1.0)
-        if self.mode == "hardware" and i == self.exp.n_samples - 1:
+            return
+        if self.hw.latest is not None and ns <= self.hw.latest[0]:
+            return  # stamps must increase
+        self.hw.latest = (ns, q, v)
+        if self.state != "running" or ns < self.start_ns:
+            return
+        if self.hw.homing:
+            verdict = self.hw.homing_sample((ns - self.start_ns) * 1e-9, q, v)
+            if verdict != "moving":
+                self.send("end", status="homing")
+                err, speed = self.hw.settle.worst(q, v)
+                self.get_logger().info(f"trial {self.k}: homing {verdict} (error {err:.4f} "
+                                       f"rad, speed {speed:.4f} rad/s)")
+                self.hw.homed = verdict == "settled"
+                self.goto("idle")
+            return
+        self.hw.samples.append((ns, q))
+        if ns - self.start_ns >= (self.exp.n_samples - 1) * self.exp.period_ns:
             self.end_trial("done")
 
     def on_true_trajectory(self, msg: Float64MultiArray) -> None:
@@ -205,23 +257,27 @@ class IterationManagerNode(IlcNode):
             self.next_trial()
 
     def end_trial(self, how: str) -> None:
-        got = ~np.isnan(self.q[:, 0])
-        if not got.any():
+        if self.mode == "hardware":
+            r, max_err, count = self.hw.score(self.start_ns)
+        else:
+            got = ~np.isnan(self.q[:, 0])
+            count = int(got.sum())
+            if count:
+                r = rmse(self.exp.ref.q[got], self.q[got])
+                max_err = max_abs_error(self.exp.ref.q[got], self.q[got])
+        if not count:
             self.fail(f"trial {self.k}: no samples were received")
             return
-        r = rmse(self.exp.ref.q[got], self.q[got])
         self.decision = self.monitor.observe(self.k, r)
         if self.monitor.best_trial == self.k:
             self.best_memory = self.memory
         self.summary.add_trial(
-            self.k, r, self.decision.status, max_error=max_abs_error(self.exp.ref.q[got],
-                                                                     self.q[got]),
-            samples=int(got.sum()), wall_s=round(time.perf_counter() - self.t_wall, 3),
-            **self.rt_stats)
+            self.k, r, self.decision.status, max_error=max_err, samples=count,
+            wall_s=round(time.perf_counter() - self.t_wall, 3), **self.rt_stats)
         self.get_logger().info(f"trial {self.k}/{self.iterations} rmse "
                                f"{np.array2string(r, precision=5)} rad {self.decision.status}")
         self.goto("learning")
-        self.send("end", status=self.decision.status, rmse=r.tolist(), samples=int(got.sum()))
+        self.send("end", status=self.decision.status, rmse=r.tolist(), samples=count)
 
     def on_next(self, msg: Float64MultiArray) -> None:
         if self.state != "learning":
@@ -249,6 +305,7 @@ class IterationManagerNode(IlcNode):
             self.goto("closing")
             return
         self.k += 1
+        self.hw.homed, self.hw.attempts = False, 0
         self.goto("idle")
 
     def fail(self, reason: str) -> None:

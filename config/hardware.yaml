@@ -1,0 +1,69 @@
+# A real OpenManipulator-X in current (effort) mode behind ros2_control: a
+# joint_state_broadcaster on /joint_states and a JointGroupEffortController on
+# /effort_controller/commands, at the bus's 100-200 Hz (ARCHITECTURE §2).
+#   scripts/run_experiment.py --mode hardware --config config/hardware.yaml --domain-id ID
+name: hardware
+description: >
+  Eq. 33 on the real arm at 200 Hz: the paper's PD, the robust law, homing to q_d(0)
+  between trials, tight safety limits.
+
+robot:
+  urdf: package://ilc_ros/urdf/open_manipulator_x.urdf
+  joints: [joint1, joint2, joint3, joint4]
+  gravity: [0.0, 0.0, -9.81]
+  # N·m. Well below the 4.1 N·m stall torque: eq. 33 needs < 1 N·m on every joint,
+  # and a bound this low keeps a fault from slamming the arm.
+  effort_limit: [1.5, 1.5, 1.5, 1.5]
+
+trajectory:                            # eq. 33, as in the paper
+  kind: sine
+  amplitude: [2.0943951023931953, 0.7853981633974483, 0.7853981633974483, 1.0471975511965976]
+  omega: [0.4, 0.6, 1.5, 1.0]
+  phase: [0.0, 0.0, 0.0, 0.0]
+  offset: [0.0, 0.0, 0.0, 0.0]
+
+trial:
+  duration: 20.0
+  rate: 200.0           # Hz: the control grid; /joint_states may come at another rate,
+                        # the tables are interpolated to each stamp
+  iterations: 10
+  reference_rate: 100.0
+
+controller:
+  # The paper's gains. At 200 Hz they stay well inside the discrete stability limit
+  # because the XM430's 353.5:1 gearbox reflects its rotor inertia to the joint
+  # (milli-kg·m², far above the URDF's wrist 3.8e-4 kg·m²): Kd T / J ~ 0.1.
+  kp: [8.0, 8.0, 8.0, 8.0]
+  kd: [0.1, 0.1, 0.1, 0.1]
+  # The bus reports velocity (0.229 rpm steps): use it rather than differentiating
+  # 1.5 mrad encoder steps at 200 Hz.
+  velocity: measured
+  velocity_cutoff: 20.0
+
+learning:
+  law: robust
+  gamma: 0.7            # below the simulated robust gain of 1: real friction and backlash
+                        # (0.25 deg) make the feedback noisier
+  q_cutoff: 2.0         # Hz; eq. 33 and its friction harmonics live below ~1.5 Hz, and the
+  q_order: 2            # PD loops with the gearbox inertia close at ~4-7 Hz: stay below
+  feedforward_limit: [1.0, 1.0, 1.0, 1.0]   # N·m: the learned part never dominates
+  monitor: rollback
+  monitor_tolerance: 0.1
+
+safety:
+  watchdog_timeout: 0.05    # s: 10 samples at 200 Hz
+  hold_kp: [8.0, 8.0, 8.0, 8.0]
+  hold_kd: [0.1, 0.1, 0.1, 0.1]
+
+hardware:
+  home_time: 3.0            # s, quintic move to q_d(0) = 0
+  settle_window: 4.0
+  settle_time: 0.3
+  settle_position: 0.05     # rad: the paper's soft PD leaves ~0.03 rad of static error
+                            # under unmodelled gravity and friction; ILC removes it
+  settle_velocity: 0.05     # rad/s
+  start_lead: 0.2
+
+graph:
+  ready_timeout: 60.0
+seed: 0

@@ -1,0 +1,85 @@
+"""The iteration manager's hardware phase: homing between trials and scoring at any rate.
+
+Kept apart from the manager node so that it stays a thin state machine; no ROS here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.homing import QuinticMove, SettleMonitor
+from ilc_ros.core.metrics import rmse
+from ilc_ros.core.trajectory import Knots
+
+__all__ = ["HardwarePhase"]
+
+
+class HardwarePhase:
+    """Homing to q_d(0) (assumption A2 on an arm with no reset) and off-grid scoring.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment (reference on the control grid, rate).
+    cfg : dict
+        Its ``hardware`` section holds the homing times and tolerances.
+    """
+
+    def __init__(self, exp: Experiment, cfg: dict[str, Any]) -> None:
+        self.exp = exp
+        self.hw = cfg["hardware"]
+        self.knot_ns = round(1e9 / float(cfg["trial"]["reference_rate"]))
+        self.latest: tuple[int, FloatArray, FloatArray] | None = None
+        self.homing = False
+        self.homed = False
+        self.attempts = 0
+        self.settle = SettleMonitor(exp.ref.q[0], self.hw["settle_position"],
+                                    self.hw["settle_velocity"], self.hw["settle_time"])
+        self.samples: list[tuple[int, FloatArray]] = []
+        self.n_home = 0
+
+    def plan_homing(self) -> tuple[Knots, int] | None:
+        """Knots and sample count of a move from the latest sample to q_d(0), or None."""
+        if self.latest is None:
+            return None
+        move = QuinticMove(self.latest[1], self.exp.ref.q[0], self.hw["home_time"])
+        self.n_home = round((self.hw["home_time"] + self.hw["settle_window"]) * self.exp.rate)
+        knots = Knots.sample(move, (self.n_home - 1) * self.exp.period_ns, self.knot_ns)
+        self.settle = SettleMonitor(self.exp.ref.q[0], self.hw["settle_position"],
+                                    self.hw["settle_velocity"], self.hw["settle_time"])
+        self.homing, self.attempts = True, self.attempts + 1
+        return knots, self.n_home
+
+    def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
+        """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
+        if t >= self.hw["home_time"] and self.settle.update(t, q, v):
+            return "settled"
+        if t > self.hw["home_time"] + self.hw["settle_window"]:
+            return "failed"
+        return "moving"
+
+    def score(self, start_ns: int) -> tuple[FloatArray, FloatArray, int]:
+        """RMSE and max error (n,) [rad] of the recorded samples against q_d at their stamps.
+
+        Samples arrive at the arm's rate and stamps, not on the control grid, so q_d is
+        linearly interpolated between grid samples at each stamp.
+        """
+        ref, period = self.exp.ref.q, self.exp.period_ns
+        q_des, q_meas = [], []
+        for ns, q in self.samples:
+            i, rem = divmod(ns - start_ns, period)
+            if not 0 <= i < len(ref) or (i == len(ref) - 1 and rem):
+                continue
+            frac = rem / period
+            q_des.append(ref[i] if rem == 0 else ref[i] + frac * (ref[i + 1] - ref[i]))
+            q_meas.append(q)
+        self.samples = []
+        if not q_des:
+            nan = np.full(self.exp.n, np.nan)
+            return nan, nan, 0
+        a, b = np.array(q_des), np.array(q_meas)
+        return rmse(a, b), np.max(np.abs(a - b), axis=0), len(a)
