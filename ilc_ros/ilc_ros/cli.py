@@ -30,8 +30,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         description="Run an ILC experiment: trials 0..N, a summary.json and (graph modes) "
                     "one rosbag2 directory per trial.",
     )
-    ap.add_argument("--config", required=True, type=Path, help="experiment YAML")
-    ap.add_argument("--mode", choices=MODES, default="lockstep",
+    ap.add_argument("--config", type=Path, help="experiment YAML (required unless --resume)")
+    ap.add_argument("--resume", type=Path, metavar="RUN_DIR",
+                    help="continue RUN_DIR from its last complete trial (its config and mode)")
+    ap.add_argument("--mode", choices=MODES, default=None,
                     help="offline (no ROS), lockstep (deterministic graph; default), "
                          "realtime (1 kHz wall clock) or hardware (no plant node)")
     ap.add_argument("--iterations", type=int, default=None,
@@ -57,6 +59,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--force", action="store_true",
                     help="overwrite a run directory that already holds a run")
     args = ap.parse_args(argv)
+    if args.config is None and args.resume is None:
+        ap.error("--config is required (or --resume RUN_DIR)")
     if args.iterations is not None and args.iterations < 0:
         ap.error(f"--iterations must be >= 0, got {args.iterations}")
     if args.duration is not None and not args.duration > 0:
@@ -82,14 +86,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.seed is not None:
         overrides.append(f"seed={args.seed}")
     try:
-        cfg = load_config(args.config, overrides)
+        if args.resume is not None:
+            cfg, args.mode = _resumed(args)
+        else:
+            cfg = load_config(args.config, overrides)
+            args.mode = args.mode or "lockstep"
         if args.iterations is not None:
             cfg["trial"]["iterations"] = args.iterations
         if args.duration is not None:
             cfg["trial"]["duration"] = args.duration
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = args.out or Path("runs") / f"{cfg['name']}-{args.mode}-{stamp}"
-        if (out / "summary.json").exists() and not args.force:
+        if (out / "summary.json").exists() and not args.force and args.resume is None:
             raise IlcConfigError("--out", str(out), "already holds a run (summary.json); "
                                  "choose another directory or pass --force")
         if args.force:
@@ -132,6 +140,31 @@ def _print_table2(cfg: dict[str, Any], out: Path) -> None:
     trials = json.loads((out / "summary.json").read_text())["trials"]
     print("\nRMSE [rad] against the paper's Table 2:")
     print("\n".join(table2_lines(cfg["robot"]["joints"], trials)))
+
+
+def _resumed(args: argparse.Namespace) -> tuple[dict[str, Any], str]:
+    """The configuration and mode of the run to resume; ``--out`` becomes that run."""
+    import json
+
+    from ilc_ros.core.config import validate_config
+
+    path = args.resume / "summary.json"
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise IlcConfigError("--resume", str(args.resume), f"no summary.json there: {exc}") \
+            from exc
+    if doc.get("finished"):
+        raise IlcConfigError("--resume", str(args.resume), "that run finished; nothing to do")
+    if args.duration is not None or args.overrides or args.seed is not None:
+        raise IlcConfigError("--resume", str(args.resume), "a resumed run keeps its "
+                             "configuration: no --duration, --set or --seed")
+    cfg = doc["config"]
+    mode = args.mode or doc.get("mode", "lockstep")
+    if mode == "offline":
+        raise IlcConfigError("--resume", str(args.resume), "offline runs are not resumable")
+    args.out = args.resume
+    return validate_config(cfg, Path(cfg.get("config_dir", "."))), mode
 
 
 def _remove(path: Path) -> None:

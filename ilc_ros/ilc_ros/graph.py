@@ -43,14 +43,14 @@ class GraphError(IlcError):
 
 
 def write_params(cfg: dict[str, Any], path: Path, mode: str, out_dir: Path,
-                 wait_recorder: bool) -> None:
+                 wait_recorder: bool, resume: bool = False) -> None:
     """Write ``cfg`` as a ``/**: ros__parameters`` file every node reads.
 
     Floats are written as floats even when integral: a parameter's YAML type must match
     its declared type (``1000`` fails against a declared ``1000.0``).
     """
     params: dict[str, Any] = {"mode": mode, "manager.out_dir": str(out_dir.resolve()),
-                              "manager.wait_recorder": wait_recorder}
+                              "manager.wait_recorder": wait_recorder, "manager.resume": resume}
     base = Path(cfg["config_dir"])
     for sec, keys in SCHEMA.items():
         for key, spec in keys.items():
@@ -68,8 +68,20 @@ def write_params(cfg: dict[str, Any], path: Path, mode: str, out_dir: Path,
 
 
 def _domain_busy(d: int) -> bool:
-    # Fast DDS's shared-memory port file of the domain's first participant.
-    return Path(f"/dev/shm/fastrtps_port{7410 + 250 * d}").exists()
+    """Whether a Fast DDS participant on this machine uses domain ``d``.
+
+    Every participant of domain d opens shared-memory ports 7400 + 250 d + (0..249)
+    (RTPS port mapping); a live one has a ``fastrtps_port<port>`` file in /dev/shm.
+    """
+    base = 7400 + 250 * d
+    shm = Path("/dev/shm")
+    if not shm.is_dir():
+        return False
+    for f in shm.glob("fastrtps_port*"):
+        digits = f.name[len("fastrtps_port"):].split("_")[0]
+        if digits.isdigit() and base <= int(digits) < base + 250:
+            return True
+    return False
 
 
 @contextmanager
@@ -149,13 +161,24 @@ def _exe(name: str) -> list[str]:
     raise GraphError(f"executable {name} not found: is ilc_ros installed (scripts/setup.sh)?")
 
 
+def _die_with_parent() -> None:
+    """In the child: get SIGTERM if the runner dies, so a killed runner orphans nothing."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
 class _Proc:
     def __init__(self, name: str, cmd: list[str], env: dict[str, str], log: Path) -> None:
         self.name = name
         self.log = log
         self.fh: IO[bytes] = open(log, "wb")
         self.p = subprocess.Popen(cmd, env=env, stdout=self.fh, stderr=subprocess.STDOUT,
-                                  stdin=subprocess.DEVNULL, start_new_session=True)
+                                  stdin=subprocess.DEVNULL, start_new_session=True,
+                                  preexec_fn=_die_with_parent)
 
     def tail(self, n: int = 15) -> str:
         try:
@@ -226,7 +249,10 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
     params = out / "params.yaml"
-    write_params(cfg, params, mode, out, wait_recorder=record)
+    resume = bool(getattr(args, "resume", None))
+    if resume:
+        _set_aside_unfinished_bags(out)
+    write_params(cfg, params, mode, out, wait_recorder=record, resume=resume)
     started = time.time()
     # No node sets use_sim_time: the controllers take time from the sample stamps and the
     # recorder from the /clock messages it records; a /clock subscription per node cost
@@ -294,6 +320,20 @@ def finalize_bags(out: Path) -> dict[str, str]:
 
     atomic_write_bytes(path, json.dumps(doc, indent=2).encode() + b"\n")
     return states
+
+
+def _set_aside_unfinished_bags(out: Path) -> None:
+    """Resume: the bags of trials that will run again are renamed, not overwritten."""
+    from ilc_ros.summary import resume_point
+
+    k, _ = resume_point(out)
+    for bag in sorted((out / "bags").glob("trial_*")):
+        if bag.name[6:].isdigit() and int(bag.name[6:]) >= k:
+            n = 1
+            while (aside := bag.with_name(f"{bag.name}.interrupted-{n}")).exists():
+                n += 1
+            bag.rename(aside)
+            print(f"resume: {bag.name} set aside as {aside.name}", file=sys.stderr)
 
 
 def _recorder_available() -> bool:

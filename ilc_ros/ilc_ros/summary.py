@@ -19,7 +19,8 @@ import numpy as np
 from ilc_ros import __version__
 from ilc_ros.core.metrics import PAPER_TABLE2
 
-__all__ = ["RunSummary", "atomic_write_bytes", "save_memory", "load_memory", "table2_lines"]
+__all__ = ["RunSummary", "atomic_write_bytes", "save_memory", "load_memory", "table2_lines",
+           "resume_point"]
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -80,6 +81,15 @@ class RunSummary:
             **extra,
         }
 
+    def resume_from(self, trials: list[dict[str, Any]]) -> None:
+        """Continue a run: keep its completed ``trials`` and its start time."""
+        old = json.loads(self.path.read_text())
+        self.doc["trials"] = list(trials)
+        self.doc["started"] = old.get("started", self.doc["started"])
+        self.doc["resumed"] = [*old.get("resumed", []), {
+            "at_trial": len(trials), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z")}]
+        self.write(finished=False)
+
     def add_trial(self, index: int, rmse: np.ndarray, status: str, **fields: Any) -> None:
         """Append trial ``index`` and rewrite the file."""
         entry: dict[str, Any] = {"index": index, "rmse": [float(x) for x in rmse],
@@ -93,6 +103,19 @@ class RunSummary:
         """Rewrite the file, optionally setting top-level ``fields``."""
         self.doc.update(fields)
         atomic_write_bytes(self.path, json.dumps(self.doc, indent=2).encode() + b"\n")
+
+
+def resume_point(run_dir: Path) -> tuple[int, list[dict[str, Any]]]:
+    """The trial a resumed run starts at, and the completed trials before it.
+
+    Trial k counts as complete when summary.json holds it and the memory for trial k + 1
+    is stored (both written as trial k ends); otherwise trial k runs again.
+    """
+    trials = json.loads((run_dir / "summary.json").read_text())["trials"]
+    k = len(trials)
+    while k > 0 and not (run_dir / "memory" / f"trial_{k:04d}.npy").exists():
+        k -= 1
+    return k, trials[:k]
 
 
 def table2_lines(joints: list[str], trials: list[dict[str, Any]]) -> list[str]:

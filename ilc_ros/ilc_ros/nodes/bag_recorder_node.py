@@ -36,8 +36,8 @@ _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": C
 #: types whose CDR starts with a stamp (Header or Clock): publish time = that stamp
 _STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
             "trajectory_msgs/msg/JointTrajectory"}
-#: After the trial's update arrived, wait at most this long [s] for samples still queued
-#: (the recorder may lag the graph); it closes as soon as every per-sample topic is in.
+#: After a trial's end, wait at most this long [s] for its update and for samples still
+#: queued (the recorder may lag the graph); it closes as soon as all of them are in.
 GRACE = 10.0
 PER_SAMPLE = (topics.JOINT_STATES, topics.COMMANDS, topics.EFFORT_ID, topics.EFFORT_FB,
               topics.EFFORT_ILC, topics.CLOCK)
@@ -68,7 +68,7 @@ class BagRecorderNode(IlcNode):
         self.writer: TrialBagWriter | None = None
         self.trial = -1
         self.closing_at: float | None = None
-        self.ended = False
+        self.ended = self.next_seen = False
         self.sim_now = 0
         self.latest: dict[str, tuple[bytes, int, int]] = {}
         self.dropped = 0
@@ -94,10 +94,9 @@ class BagRecorderNode(IlcNode):
             self.latest[topic] = (data, log, pub)
         if self.writer is not None:
             self.writer.write(topic, data, log, pub)
-            if topic == topics.FEEDFORWARD_NEXT and self.ended:
-                self.closing_at = time.monotonic() + GRACE
-            if self.closing_at is not None and self._all_samples_in():
-                self.closing_at = time.monotonic()
+            if topic == topics.FEEDFORWARD_NEXT:
+                self.next_seen = True
+            self._maybe_close_now()
         elif topic not in topics.LATCHED_TOPICS:
             self.dropped += 1
 
@@ -113,9 +112,14 @@ class BagRecorderNode(IlcNode):
                 self.n_samples = int(ev.get("n_samples", 0))
             self.answer_ready()
         elif kind == "end" and k == self.trial and self.writer is not None:
+            # The update and the last samples may come before or after this event (no
+            # order across topics): close when all are in, or after GRACE at the latest.
             self.ended = True
+            if self.closing_at is None:
+                self.closing_at = time.monotonic() + GRACE
             if ev.get("status") == "aborted":
                 self.closing_at = time.monotonic()
+            self._maybe_close_now()
         elif kind == "abort" and self.writer is not None:
             self.closing_at = time.monotonic()
         elif kind == "shutdown":
@@ -123,7 +127,7 @@ class BagRecorderNode(IlcNode):
             self.finish(0)
 
     def open(self, k: int) -> None:
-        self.trial, self.ended, self.closing_at = k, False, None
+        self.trial, self.ended, self.closing_at, self.next_seen = k, False, None, False
         latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
         try:
             self.writer = TrialBagWriter(self.bags / f"trial_{k:04d}", self.recorded,
@@ -136,6 +140,10 @@ class BagRecorderNode(IlcNode):
         for topic in (topics.REFERENCE, topics.FEEDFORWARD):
             if topic in self.latest:
                 self.writer.write(topic, *self.latest[topic])
+
+    def _maybe_close_now(self) -> None:
+        if self.ended and self.next_seen and self._all_samples_in():
+            self.closing_at = time.monotonic()
 
     def _all_samples_in(self) -> bool:
         counts = self.writer.counts if self.writer is not None else {}

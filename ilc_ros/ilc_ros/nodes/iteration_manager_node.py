@@ -41,10 +41,11 @@ from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._hardware import HardwarePhase
-from ilc_ros.summary import RunSummary, save_memory
+from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
 
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
+RECORD_TIMEOUT = 30.0  # s for the recorder to close a trial's bag (it waits 10 s at most)
 
 
 class IterationManagerNode(IlcNode):
@@ -60,6 +61,8 @@ class IterationManagerNode(IlcNode):
             "manager.wait_recorder", False, ParameterDescriptor(
                 description="wait for the recorder's 'recorded' event after each trial")).value)
         self.out = Path(str(out))
+        resume = bool(self.declare_parameter("manager.resume", False, ParameterDescriptor(
+            description="continue the run in out_dir from its last complete trial")).value)
         self.needed = set(CONTROLLERS) | ({"bag_recorder"} if self.wait_recorder else set())
         self.cfg["config_dir"] = str(Path.cwd())
         self.exp = Experiment(self.cfg)
@@ -97,8 +100,35 @@ class IterationManagerNode(IlcNode):
         self.phase_n, self.phase_crc = self.exp.n_samples, 0
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        if resume:
+            self.resume()
+        else:
+            save_memory(self.out, 0, self.memory)
         self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
-                               f"run directory {self.out}")
+                               f"run directory {self.out}; starting at trial {self.k}")
+
+    def resume(self) -> None:
+        """Pick up after a crash: completed trials, monitor state and the next memory.
+
+        Trial k is complete when summary.json holds it and the memory for trial k + 1 is
+        stored (it is written as soon as the update is in); otherwise trial k runs again.
+        """
+        try:
+            k, done = resume_point(self.out)
+        except (OSError, ValueError, KeyError) as exc:
+            raise IlcConfigError("manager.resume", str(self.out), f"no run to resume: {exc}") \
+                from exc
+        for t in done:
+            self.monitor.observe(int(t["index"]), np.asarray(t["rmse"]))
+        self.memory = load_memory(self.out, k) if k else self.memory
+        if self.monitor.best_trial >= 0:
+            self.best_memory = load_memory(self.out, self.monitor.best_trial)
+        self.summary.resume_from(done)
+        if self.mode == "lockstep" and k:  # the same simulated clock as an unbroken run
+            for _ in range(k):
+                end = self.start_ns + self.exp.n_samples * self.exp.period_ns
+                self.start_ns = (math.ceil(end / NS) + 1) * NS
+        self.k = k
 
     # -- state machine --------------------------------------------------------------------
     def goto(self, state: str) -> None:
@@ -126,6 +156,9 @@ class IterationManagerNode(IlcNode):
                       period_ns=self.exp.period_ns)
         elif self.state == "learning" and now - self.last_send > 3 * RESEND:
             self.send("end", status="learning", resend=True)
+        elif self.state == "recording" and now - self.since > RECORD_TIMEOUT:
+            self.fail(f"trial {self.k}: the recorder did not close its bag within "
+                      f"{RECORD_TIMEOUT:g} s")
         elif self.state == "closing" and now - self.since > 0.5:
             self.finish(0)
 
@@ -148,7 +181,6 @@ class IterationManagerNode(IlcNode):
             end = self.start_ns + self.exp.n_samples * self.exp.period_ns
             self.start_ns = (math.ceil(end / NS) + 1) * NS
         self.ref_msg.header.stamp = ns_time(self.start_ns)
-        save_memory(self.out, self.k, self.memory)
         self.publish_phase(self.ref_msg, self.memory)
         self.ready.clear()
         self.q[:] = np.nan
@@ -293,6 +325,8 @@ class IterationManagerNode(IlcNode):
             self.memory = nxt
         elif self.decision.use_best:
             self.memory = self.best_memory
+        if self.k < self.iterations:  # stored now: what --resume continues from
+            save_memory(self.out, self.k + 1, self.memory)
         if self.wait_recorder:
             self.goto("recording")
         else:
