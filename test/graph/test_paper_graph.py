@@ -39,8 +39,8 @@ def test_realtime_mode_runs_and_reports_its_timing(tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:
     # How closely real time tracks lockstep, and how many commands arrive in time, are
     # timing figures: scripts/bench_graph.py measures them. This test checks the mode
-    # works: every sample is produced and scored, the timing is reported, the arm is
-    # tracked (not held or lost), and learning still lowers the error.
+    # works: every sample is produced and scored, the timing is reported, and the arm is
+    # tracked (not held or lost).
     out = tmp_path / "realtime"
     res = run_runner(["--mode", "realtime", "--processes", "composed", "--config", str(PAPER),
                       "--iterations", "1", "--duration", "2", "--out", str(out),
