@@ -56,6 +56,7 @@ class EffortMixerNode(IlcNode):
         self.js_time = 0.0
         self.first_js: float | None = None
         self.window = (0, 0)  # [start, end) stamps of the running trial [ns]
+        self.prepared_start: object = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
@@ -74,8 +75,13 @@ class EffortMixerNode(IlcNode):
             self.window = (int(ev["start_ns"]), int(ev["start_ns"]) + n * int(
                 ev.get("period_ns", 0)))
             self.hold_q = None
-        elif ev["event"] == "prepare":
-            self.buf.clear()
+        elif ev["event"] == "prepare" and ev.get("start_ns") != self.prepared_start:
+            # A new trial. Contributions for it may already be here (events and efforts
+            # are not ordered across topics): keep those, drop the old trial's. A repeated
+            # prepare changes nothing, or a sample could be answered twice.
+            self.prepared_start = ev.get("start_ns")
+            start = int(ev.get("start_ns", 0))
+            self.buf = {t: v for t, v in self.buf.items() if t >= start}
             self.last_ns = -1
             self.last_seen = [time.monotonic()] * 3
             self.stale = [False] * 3

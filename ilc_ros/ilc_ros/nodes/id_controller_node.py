@@ -99,6 +99,10 @@ class IdControllerNode(IlcNode):
             return
         # On the simulated grid the next stamp is known: answer it now, so that only
         # PD and the mixer stand between a sample and its command.
+        if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
+            # Sample 0 was answered at 'start'; answer it again in case that message
+            # went out before the mixer's subscription had matched (slow discovery).
+            self.pub.publish(self.out.effort(tr.start_ns, table[0]))
         ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
         if loc is not None:

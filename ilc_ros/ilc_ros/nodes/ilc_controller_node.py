@@ -132,6 +132,8 @@ class IlcControllerNode(IlcNode):
         if tr is None or mem is None:
             return
         # Simulated grid: answer the next stamp now (see id_controller_node).
+        if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
+            self.pub.publish(self.out.effort(tr.start_ns, mem[0]))  # see id_controller_node
         ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
         if loc is not None:

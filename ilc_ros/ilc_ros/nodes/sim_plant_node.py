@@ -61,6 +61,7 @@ class SimPlantNode(IlcNode):
         self.prepared: dict[str, Any] | None = None
         self.trial = -1
         self.started = -1
+        self.resent = 0
         self.start_ns = 0
         self.n_samples = 0
         self.i = -1  # sample published last; -1 when no trial runs
@@ -120,6 +121,7 @@ class SimPlantNode(IlcNode):
 
     def start_trial(self) -> None:
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
+        self.resent = 0
         self.events.publish(event_msg("started", self.trial))
         self.pub_wall, self.answered, self.on_time = [], {}, 0
         self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
@@ -225,6 +227,14 @@ class SimPlantNode(IlcNode):
 
     def check_timeout(self) -> None:
         since = self.waiting_since
+        if since is not None and self.i == 0 and time.monotonic() - since > 1.0 \
+                and self.resent < 5:
+            # The first sample can be lost while endpoints still match (slow discovery on
+            # a loaded machine): send the very same message again; nothing else changes.
+            self.resent += 1
+            self.js_pub.publish(self.js_out.msg)
+            self.waiting_since = time.monotonic()
+            return
         if since is not None and time.monotonic() - since > self.step_timeout:
             self.get_logger().fatal(
                 f"lockstep: no command for trial {self.trial} sample {self.i} "
