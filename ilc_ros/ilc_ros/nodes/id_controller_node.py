@@ -46,6 +46,7 @@ class IdControllerNode(IlcNode):
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
         self.first_sent = -1
+        self.first_seen = 0
         self.pub = self.create_publisher(JointState, topics.EFFORT_ID, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
@@ -100,9 +101,12 @@ class IdControllerNode(IlcNode):
         # On the simulated grid the next stamp is known: answer it now, so that only
         # PD and the mixer stand between a sample and its command.
         if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
-            # Sample 0 was answered at 'start'; answer it again in case that message
-            # went out before the mixer's subscription had matched (slow discovery).
-            self.pub.publish(self.out.effort(tr.start_ns, table[0]))
+            # Sample 0 was answered at 'start'. The plant sends it again only when no
+            # command came (that answer went out before the mixer's subscription had
+            # matched, on a loaded machine): then answer it again too.
+            self.first_seen += 1
+            if self.first_seen > 1:
+                self.pub.publish(self.out.effort(tr.start_ns, table[0]))
         ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
         if loc is not None:
@@ -113,6 +117,7 @@ class IdControllerNode(IlcNode):
         if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial \
                 and self.first_sent != tr.trial:
             self.first_sent = tr.trial  # a repeated start must not repeat sample 0
+            self.first_seen = 0
             self.pub.publish(self.out.effort(tr.start_ns, table[0]))
 
 

@@ -58,6 +58,7 @@ class IlcControllerNode(IlcNode):
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"
         self.first_sent = -1
+        self.first_seen = 0
         self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
@@ -92,6 +93,7 @@ class IlcControllerNode(IlcNode):
                 and self.memory is not None and ev["trial"] == self.trial.trial \
                 and self.first_sent != self.trial.trial:
             self.first_sent = self.trial.trial  # a repeated start must not repeat sample 0
+            self.first_seen = 0
             self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
             if ev.get("status") not in ("aborted", "homing"):
@@ -133,7 +135,9 @@ class IlcControllerNode(IlcNode):
             return
         # Simulated grid: answer the next stamp now (see id_controller_node).
         if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
-            self.pub.publish(self.out.effort(tr.start_ns, mem[0]))  # see id_controller_node
+            self.first_seen += 1  # a resent sample 0: answer it again (id_controller_node)
+            if self.first_seen > 1:
+                self.pub.publish(self.out.effort(tr.start_ns, mem[0]))
         ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
         loc = tr.locate(ns)
         if loc is not None:
