@@ -9,11 +9,7 @@ from __future__ import annotations
 
 import sys
 
-import rclpy
-from rclpy.executors import ExternalShutdownException
-
-from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.nodes._common import IlcNode, realtime_priority, spin_nodes
+from ilc_ros.nodes._common import IlcNode, nodes_main
 
 __all__ = ["main", "NODE_CLASSES"]
 
@@ -42,25 +38,7 @@ def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
     mode = "hardware" if "--hardware" in argv else "sim"
-    sched = realtime_priority()
-    rclpy.init(args=argv)
-    rclpy.logging.get_logger("ilc_ros").info(f"composed graph, {sched}")
-    nodes: list[IlcNode] = []
-    code = 0
-    try:
-        for cls in _classes(mode):
-            nodes.append(cls())
-        code = spin_nodes(nodes)
-    except IlcConfigError as exc:
-        rclpy.logging.get_logger("ilc_ros").fatal(f"bad parameter {exc}")
-        code = 2
-    except (KeyboardInterrupt, ExternalShutdownException):
-        code = 0
-    finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown()
-    return code
+    return nodes_main(_classes(mode), argv, banner="composed graph")
 
 
 if __name__ == "__main__":

@@ -166,26 +166,34 @@ def realtime_priority() -> str:
 
 
 def node_main(factory: Callable[[], IlcNode], args: list[str] | None = None) -> int:
-    """The Jazzy ``main()`` idiom for one node; returns the process exit code.
+    """The Jazzy ``main()`` idiom for one node; returns the process exit code."""
+    return nodes_main([factory], args)
+
+
+def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | None = None,
+               banner: str = "") -> int:
+    """The Jazzy ``main()`` idiom for nodes sharing one process and one executor.
 
     A bad parameter (:class:`IlcConfigError`) is logged as one line naming it, and the
     process exits with 2.
     """
     sched = realtime_priority()
     rclpy.init(args=args)
-    node: IlcNode | None = None
+    if banner:
+        rclpy.logging.get_logger("ilc_ros").info(f"{banner}, {sched}")
+    nodes: list[IlcNode] = []
     code = 0
     try:
-        node = factory()
-        node.get_logger().debug(sched)
-        code = spin_nodes([node])
+        for factory in factories:
+            nodes.append(factory())
+        code = spin_nodes(nodes)
     except IlcConfigError as exc:
         rclpy.logging.get_logger("ilc_ros").fatal(f"bad parameter {exc}")
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         rclpy.try_shutdown()
     return code
