@@ -49,6 +49,9 @@ learning:
   feedforward_limit: [1.0, 1.0, 1.0, 1.0]   # N·m: the learned part never dominates
   monitor: rollback
   monitor_tolerance: 0.1
+  monitor_patience: 3   # a wall-clock arm sees one-off disturbed trials (a 70 ms stall of
+                        # the controller process was measured on a loaded 2-core machine):
+                        # undo that trial's update and carry on; freeze after 3 in a row
 
 safety:
   watchdog_timeout: 0.05    # s: 10 samples at 200 Hz

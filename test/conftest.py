@@ -8,10 +8,11 @@ no process it started is left and removes the Fast DDS files in /dev/shm it leak
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -63,3 +64,32 @@ def run_runner(args: list[str], env: dict[str, str] | None = None,
     """``scripts/run_experiment.py ARGS`` in a subprocess, output captured."""
     return subprocess.run([PYTHON, str(RUNNER), *args], capture_output=True, text=True,
                           env=env, timeout=timeout, cwd=ROOT)
+
+
+def run_and_kill(args: list[str], env: dict[str, str], out: Path, victim: str,
+                 started: Callable[[], bool], delay: float = 0.0,
+                 timeout: float = 120) -> subprocess.CompletedProcess[str]:
+    """Run the runner with ``args``; SIGKILL every process of ``victim`` in the run.
+
+    The kill comes once ``started()`` holds (polled for up to ``timeout`` s) and then
+    ``delay`` s more. Returns the runner's result with its output captured; the test
+    fails if the victim never ran.
+    """
+    proc = subprocess.Popen([PYTHON, str(RUNNER), *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
+    try:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end and not started():
+            time.sleep(0.02)
+        time.sleep(delay)
+        pids = [pid for pid, cmd in processes_mentioning(str(out))
+                if victim in cmd and "run_experiment" not in cmd]
+        assert pids, f"{victim} never ran"
+        for pid in pids:
+            os.kill(pid, signal.SIGKILL)
+        stdout, stderr = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    return subprocess.CompletedProcess(proc.args, proc.returncode, stdout, stderr)

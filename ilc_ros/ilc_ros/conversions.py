@@ -24,7 +24,7 @@ from ilc_ros.core.errors import IlcShapeError, IlcValueError
 from ilc_ros.core.trajectory import Knots, ReferenceTable
 
 __all__ = [
-    "NS", "stamp_ns", "ns_time", "JointMap", "JointStateWriter",
+    "NS", "stamp_ns", "ns_time", "JointMap", "StateGuard", "JointStateWriter",
     "reference_msg", "reference_from_msg", "reference_table", "feedforward_msg",
     "feedforward_from_msg",
     "array_crc", "event_msg", "parse_event",
@@ -96,6 +96,70 @@ class JointMap:
         arr = np.frombuffer(values, dtype=np.float64) if isinstance(values, array.array) \
             else np.asarray(values, dtype=np.float64)
         return arr.copy() if self._identity else arr[self._idx]
+
+
+class StateGuard:
+    """Admits a ``/joint_states`` sample only when a controller may act on it.
+
+    Parameters
+    ----------
+    joints : sequence of str
+        Configured order; names are matched, so a broadcaster's own order is fine.
+    lower, upper : (n,) ndarray [rad]
+        Joint limits. A position beyond them by more than ``margin`` is not a reading a
+        real arm can give, so it is rejected (an absurd value would otherwise wind up the
+        PD's velocity filter for many samples).
+    speed : (n,) ndarray [rad/s]
+        Largest plausible ``|velocity|``; zeros or non-finite entries mean no bound.
+    margin : float [rad]
+
+    Notes
+    -----
+    Stamps may repeat (the simulated plant resends an unanswered sample) but never go
+    backwards: a stamp older than the last admitted one is rejected, across trials too,
+    since every trial's grid starts after the previous one ends.
+    """
+
+    def __init__(self, joints: Sequence[str], lower: FloatArray, upper: FloatArray,
+                 speed: FloatArray, margin: float = 0.5) -> None:
+        self.jmap = JointMap(joints)
+        self.lo = np.asarray(lower, dtype=np.float64) - margin
+        self.hi = np.asarray(upper, dtype=np.float64) + margin
+        sp = np.asarray(speed, dtype=np.float64)
+        self.speed = np.where(np.isfinite(sp) & (sp > 0), sp, np.inf)
+        self.last_ns = -1
+
+    def take(self, msg: JointState, velocity: bool = True
+             ) -> tuple[int, FloatArray, FloatArray | None]:
+        """``(stamp [ns], q (n,) [rad], v (n,) [rad/s] or None)`` of an admissible sample.
+
+        Raises
+        ------
+        IlcShapeError
+            A configured joint is missing, or a field's length differs from the names'.
+        IlcValueError
+            Non-finite or implausible values, or a stamp older than the last admitted one.
+        """
+        ns = stamp_ns(msg.header.stamp)
+        if ns < self.last_ns:
+            raise IlcValueError(f"stamp {ns} ns is older than the last sample's "
+                                f"{self.last_ns} ns")
+        q = self.jmap.take(msg.name, msg.position, "position")
+        if np.any(q < self.lo) or np.any(q > self.hi):
+            raise IlcValueError(f"position {np.array2string(q, precision=3)} rad outside "
+                                f"the joint limits by more than the margin")
+        # Every field present is checked, used or not: a message with inf in a field
+        # this node ignores is still a malformed message.
+        v = None
+        if velocity or len(msg.velocity):
+            v = self.jmap.take(msg.name, msg.velocity, "velocity")
+            if np.any(np.abs(v) > self.speed):
+                raise IlcValueError(f"velocity {np.array2string(v, precision=3)} rad/s "
+                                    f"beyond the plausible {self.speed}")
+        if len(msg.effort):
+            self.jmap.take(msg.name, msg.effort, "effort")
+        self.last_ns = ns
+        return ns, q, v if velocity else None
 
 
 class JointStateWriter:

@@ -351,6 +351,10 @@ def _finished(out: Path) -> bool:
         return False
 
 
+#: How long the manager may take to abort the trial after another node died [s].
+MANAGER_GRACE = 5.0
+
+
 def _watch(procs: list[_Proc], out: Path, quiet: bool) -> int:
     manager = procs[-1]
     shown = 0
@@ -370,6 +374,12 @@ def _watch(procs: list[_Proc], out: Path, quiet: bool) -> int:
                 what = "exited before the experiment finished"
             print(f"node {pr.name} {what}; last log lines ({pr.log}):\n{pr.tail()}",
                   file=sys.stderr, flush=True)
+            if pr is not manager:
+                # The manager aborts the running trial and writes it down (the mixer's
+                # watchdog tells it): let it, then stop the rest.
+                end = time.monotonic() + MANAGER_GRACE
+                while manager.p.poll() is None and time.monotonic() < end:
+                    time.sleep(0.05)
             _stop_all(procs, 2.0)
             _print_progress(out, shown, quiet)
             return 1

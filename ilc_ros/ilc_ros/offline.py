@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 
 from ilc_ros.core.experiment import Experiment, TrialData
+from ilc_ros.core.learning import MonitorDecision
 from ilc_ros.summary import RunSummary, save_memory
 
 __all__ = ["OfflineResult", "run_offline"]
@@ -63,6 +64,7 @@ def run_offline(
     exp = Experiment(cfg, duration)
     n_iter = cfg["trial"]["iterations"] if iterations is None else iterations
     plant, pd, law, monitor = exp.make_plant(), exp.make_pd(), exp.make_law(), exp.make_monitor()
+    envelope = exp.make_envelope()
     summary = RunSummary(out_dir, "offline", cfg, duration=exp.duration,
                          iterations=n_iter) if out_dir else None
     memory = exp.zero_memory()
@@ -72,8 +74,13 @@ def run_offline(
         t0 = time.perf_counter()
         if out_dir is not None:
             save_memory(out_dir, k, memory)
-        data = exp.run_trial(memory, k, plant, pd)
-        decision = monitor.observe(k, data.rmse)
+        data = exp.run_trial(memory, k, plant, pd, envelope)
+        if data.aborted is not None:
+            # Never learn from, nor judge the law by, a trial the envelope cut short: the
+            # memory stays exactly as it was.
+            decision = MonitorDecision("aborted", learn=False)
+        else:
+            decision = monitor.observe(k, data.rmse)
         if monitor.best_trial == k:
             best_memory = memory
         if decision.learn:
@@ -87,9 +94,12 @@ def run_offline(
         if k == 0:
             result.first = data
         if summary is not None:
-            rms_meas = np.sqrt(np.mean((exp.ref.q - data.q_meas) ** 2, axis=0))
+            m = data.samples
+            rms_meas = np.sqrt(np.mean((exp.ref.q[:m] - data.q_meas[:m]) ** 2, axis=0))
+            extra = {} if data.aborted is None else {"abort_reason": data.aborted}
             summary.add_trial(k, data.rmse, decision.status, rmse_measured=rms_meas,
-                              max_error=data.max_error, wall_s=round(dt, 3))
+                              max_error=data.max_error, wall_s=round(dt, 3), samples=m,
+                              **extra)
         if progress is not None:
             progress(k, n_iter, data.rmse, dt, decision.status)
     if summary is not None:

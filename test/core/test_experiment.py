@@ -164,6 +164,33 @@ def test_learned_feedforward_is_used(paper_config: PaperConfig) -> None:
 
 
 # -- run_offline ---------------------------------------------------------------------------------
+def test_run_offline_aborted_trial_never_updates_the_memory(paper_config: PaperConfig,
+                                                          tmp_path: Path) -> None:
+    # gamma = 20 over-corrects: trial 1's error leaves the envelope, the trial is cut there.
+    cfg = paper_config("learning.gamma=20.0", "safety.max_tracking_error=[0.1,0.1,0.1,0.1]")
+    res = run_offline(cfg, iterations=2, duration=0.5, out_dir=tmp_path)
+    assert res.status == ["learning", "aborted", "aborted"], res.status
+    doc = json.loads((tmp_path / "summary.json").read_text())
+    t1 = doc["trials"][1]
+    assert "tracking error" in t1["abort_reason"] and t1["samples"] < 500
+    assert max(t1["max_error"]) > 0.1  # the sample that left the envelope is scored
+    # the memory is untouched: trial 2 plays trial 1's and aborts at the same sample
+    np.testing.assert_array_equal(load_memory(tmp_path, 2), load_memory(tmp_path, 1))
+    assert doc["trials"][2]["samples"] == t1["samples"]
+    assert np.any(load_memory(tmp_path, 1) != 0.0)
+
+
+def test_envelope_trips_on_error_and_limit_margin() -> None:
+    from ilc_ros.core.safety import Envelope
+    env = Envelope(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), 0.1, np.array([0.2, 0.2]))
+    assert env.check(np.array([0.0, 0.0]), np.array([0.19, -0.19])) is None
+    assert "joint 1" in (env.check(np.zeros(2), np.array([0.0, 0.21])) or "")
+    assert "limit" in (env.check(np.array([0.85, 0.0]), np.array([0.95, 0.0])) or "")
+    assert env.check(np.array([0.85, 0.0]), np.array([0.89, 0.0])) is None
+    with pytest.raises(IlcConfigError):
+        Envelope(np.zeros(2), np.ones(2), -0.1, np.ones(2))
+
+
 def test_run_offline_writes_summary_and_memory(paper_config: PaperConfig,
                                                tmp_path: Path) -> None:
     cfg = paper_config()
@@ -187,7 +214,8 @@ def test_run_offline_writes_summary_and_memory(paper_config: PaperConfig,
 def test_run_offline_rollback_restores_the_best_memory(paper_config: PaperConfig,
                                                        tmp_path: Path) -> None:
     # gamma = 20 over-corrects: RMSE grows after the first update, the monitor rolls back.
-    cfg = paper_config("learning.gamma=20.0", "learning.monitor=rollback")
+    cfg = paper_config("learning.gamma=20.0", "learning.monitor=rollback",
+                       "safety.max_tracking_error=[9.0,9.0,9.0,9.0]", "safety.limit_margin=0.0")
     res = run_offline(cfg, iterations=3, duration=0.5, out_dir=tmp_path)
     assert res.status[:3] == ["learning", "rolled_back", "stopped"], res.status
     np.testing.assert_array_equal(load_memory(tmp_path, 2), load_memory(tmp_path, 0))

@@ -150,6 +150,25 @@ def test_monitor_rollback_returns_to_best_then_stays_stopped() -> None:
     assert len(mon.history) == 4
 
 
+def test_monitor_rollback_with_patience_resumes_learning_after_one_bad_trial() -> None:
+    mon = LearningMonitor("rollback", tolerance=0.1, patience=2)
+    dec = [mon.observe(k, r) for k, r in enumerate(GROWING)]
+    assert [d.status for d in dec] == ["learning", "learning", "rolled_back", "learning"]
+    assert [d.learn for d in dec] == [True, True, False, True]
+    assert not mon.frozen and mon.best_trial == 3
+
+
+def test_monitor_patience_counts_consecutive_trips_only() -> None:
+    bad = np.array([0.9, 0.9])
+    mon = LearningMonitor("stop", tolerance=0.1, patience=2)
+    hist = [np.array([1.0, 1.0]), np.array([0.5, 0.5]), bad, np.array([0.5, 0.5]), bad, bad,
+            np.array([0.1, 0.1])]
+    dec = [mon.observe(k, r) for k, r in enumerate(hist)]
+    assert [d.status for d in dec] == ["learning", "learning", "skipped", "learning",
+                                       "skipped", "stopped", "stopped"]
+    assert mon.frozen
+
+
 def test_monitor_growth_on_one_joint_is_enough() -> None:
     _, dec = run_monitor("stop", [np.array([1.0, 1.0, 1.0]), np.array([0.1, 2.0, 0.1])])
     assert dec[1].status == "stopped"
@@ -159,6 +178,8 @@ def test_monitor_growth_on_one_joint_is_enough() -> None:
     ({"action": "panic"}, "learning.monitor"),
     ({"tolerance": -0.1}, "learning.monitor_tolerance"),
     ({"tolerance": float("nan")}, "learning.monitor_tolerance"),
+    ({"patience": 0}, "learning.monitor_patience"),
+    ({"patience": 1.5}, "learning.monitor_patience"),
 ])
 def test_monitor_bad_parameters(kwargs: dict[str, object], key: str) -> None:
     with pytest.raises(IlcConfigError) as info:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
@@ -11,7 +10,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from conftest import PYTHON, ROOT, RUNNER, processes_mentioning
+from conftest import PYTHON, ROOT, RUNNER, processes_mentioning, run_and_kill
 
 pytestmark = pytest.mark.graph
 
@@ -31,27 +30,16 @@ def _wait_for(pred: Callable[[], object], timeout: float) -> bool:
 def test_killed_node_is_named_and_nothing_is_left(victim: str, tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [PYTHON, str(RUNNER), "--mode", "lockstep", "--config", PAPER, "--iterations", "3",
-         "--duration", "20", "--out", str(out), "--no-record"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_graph, cwd=ROOT)
-    try:
-        def victim_running() -> list[tuple[int, str]]:
-            return [p for p in processes_mentioning(str(out)) if victim in p[1]
-                    and "run_experiment" not in p[1]]
 
-        # the trial is under way once trial 0's memory is stored and the node is up
-        assert _wait_for(lambda: (out / "memory" / "trial_0000.npy").exists()
-                         and victim_running(), 60), "graph never started"
-        time.sleep(1.0)
-        for pid, _ in victim_running():
-            os.kill(pid, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, stdout + stderr
-    assert f"node {victim} was killed by signal 9" in stderr
+    def started() -> bool:  # trial 0's memory is stored and the node is up
+        return (out / "memory" / "trial_0000.npy").exists() and any(
+            victim in cmd for _, cmd in processes_mentioning(str(out)))
+
+    res = run_and_kill(["--mode", "lockstep", "--config", PAPER, "--iterations", "3",
+                        "--duration", "20", "--out", str(out), "--no-record"], ros_graph, out,
+                       victim, started, delay=1.0)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert f"node {victim} was killed by signal 9" in res.stderr
     assert _wait_for(lambda: not processes_mentioning(str(out)), 10), \
         processes_mentioning(str(out))
 

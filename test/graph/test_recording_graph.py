@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import json
 import os
-import signal
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 import yaml
-from conftest import PYTHON, ROOT, RUNNER, processes_mentioning, run_runner
+from conftest import ROOT, processes_mentioning, run_and_kill, run_runner
 from ilc_ros.recording import bag_status, list_trial_bags, read_trial_bag, rmse_from_bag
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
@@ -114,26 +112,12 @@ def test_report_pictures(recorded_run: Path) -> None:
 def test_killed_recorder_leaves_earlier_bags_intact(tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:
     out = tmp_path / "run"
-    proc = subprocess.Popen(
-        [PYTHON, str(RUNNER), "--mode", "lockstep", "--processes", "composed", "--config",
-         PAPER, "--iterations", "5", "--duration", "3", "--out", str(out)],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_graph, cwd=ROOT)
-    try:
-        end = time.monotonic() + 120
-        while time.monotonic() < end and not (out / "bags" / "trial_0002").exists():
-            time.sleep(0.05)
-        time.sleep(1.0)  # well inside trial 2
-        victims = [pid for pid, cmd in processes_mentioning(str(out))
-                   if "bag_recorder_node" in cmd]
-        assert victims
-        for pid in victims:
-            os.kill(pid, signal.SIGKILL)
-        _, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1
-    assert "bag_recorder_node was killed by signal 9" in stderr
+    res = run_and_kill(["--mode", "lockstep", "--processes", "composed", "--config", PAPER,
+                        "--iterations", "5", "--duration", "3", "--out", str(out)], ros_graph,
+                       out, "bag_recorder_node", (out / "bags" / "trial_0002").exists,
+                       delay=1.0)  # well inside trial 2
+    assert res.returncode == 1
+    assert "bag_recorder_node was killed by signal 9" in res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert summary["bags"]["trial_0000"] == "complete"
     assert summary["bags"]["trial_0001"] == "complete"

@@ -3,15 +3,11 @@
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import PYTHON, ROOT, RUNNER, processes_mentioning, run_runner
+from conftest import ROOT, run_and_kill, run_runner
 
 pytestmark = pytest.mark.graph
 
@@ -31,27 +27,17 @@ def test_resume_after_killing_the_manager(tmp_path: Path, ros_graph: dict[str, s
     assert res.returncode == 0, res.stdout + res.stderr
 
     broken = tmp_path / "broken"
-    proc = subprocess.Popen([PYTHON, str(RUNNER), *ARGS, "--out", str(broken)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=ros_graph, cwd=ROOT)
-    try:
-        end = time.monotonic() + 120
-        while time.monotonic() < end:
-            try:
-                if len(_trials(broken)) >= 2:
-                    break
-            except (OSError, ValueError, KeyError):
-                pass
-            time.sleep(0.02)
-        for pid, cmd in processes_mentioning(str(broken)):
-            if "iteration_manager_node" in cmd:
-                os.kill(pid, signal.SIGKILL)
-        _, stderr = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1
-    assert "node iteration_manager_node was killed by signal 9" in stderr
+
+    def two_done() -> bool:
+        try:
+            return len(_trials(broken)) >= 2
+        except (OSError, ValueError, KeyError):
+            return False
+
+    res = run_and_kill([*ARGS, "--out", str(broken)], ros_graph, broken,
+                       "iteration_manager_node", two_done)
+    assert res.returncode == 1
+    assert "node iteration_manager_node was killed by signal 9" in res.stderr
     done_before = len(_trials(broken))
     assert 2 <= done_before < 5
 

@@ -127,6 +127,20 @@ def test_missing_off_grid_and_duplicate_samples(tmp_path: Path) -> None:
     assert np.array_equal(rmse_from_bag(tmp_path / "trial_0000"), want)
 
 
+def test_malformed_messages_are_skipped_and_counted(tmp_path: Path) -> None:
+    tr = synth.make_trial(0, n_samples=40)
+    msgs = list(synth.trial_messages(tr, true_trajectory=False))
+    st = tr.start_ns + 7 * synth.PERIOD_NS
+    bad = [synth.joint_state(st, ["a", "b", "c", "d"], position=np.zeros(4)),
+           synth.joint_state(st, synth.JOINTS, position=np.array([0.0, np.nan, 0.0, 0.0])),
+           synth.joint_state(st, synth.JOINTS, position=np.array([1.0, 2.0, 3.0, 4.0]))]
+    # a foreign publisher's copies of sample 7's stamp, logged after the sample itself
+    msgs += [(tp.JOINT_STATES, b, st + 10**6 + k, st) for k, b in enumerate(bad)]
+    rec = read_trial_bag(_write(tmp_path / "trial_0000", msgs, 0))
+    assert rec.malformed[tp.JOINT_STATES] == 2 and rec.duplicates[tp.JOINT_STATES] == 1
+    assert np.array_equal(rec.q_meas[7], tr.q_meas[7])  # the first, the plant's, wins
+
+
 def test_partial_topic_selection(run: tuple[Path, list[synth.Trial]]) -> None:
     run_dir, trials = run
     rec = read_trial_bag(bag_of(run_dir, 0), topics=[tp.TRUE_TRAJECTORY])

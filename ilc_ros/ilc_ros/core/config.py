@@ -103,6 +103,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                        choices=("none", "stop", "rollback")),
         "monitor_tolerance": Key("float", 0.1, "relative RMSE growth that trips the monitor",
                                  lo=0.0),
+        "monitor_patience": Key("int", 1, "consecutive tripped trials before learning "
+                                "freezes (1: at the first)", lo=1, hi=1000),
     },
     "plant": {
         "integrator": Key("str", "euler", "semi-implicit euler or rk4", choices=("euler", "rk4")),
@@ -133,12 +135,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                    lo=0.0, positive=True),
     },
     "safety": {
-        "watchdog_timeout": Key("float", 0.02, "realtime: a contribution older than this is "
-                                "dropped; feedback older than this holds the arm [s]",
+        # 15 ms: the hold begins within 20 ms of a contributor's death (ISSUE #5), the
+        # 2 ms watchdog tick and a scheduling delay included.
+        "watchdog_timeout": Key("float", 0.015, "realtime: a contributor silent this long "
+                                "while samples flow holds the arm and aborts the trial [s]",
                                 lo=0.0, positive=True),
         "hold_kp": Key("vec", [8.0] * 4, "hold: PD + gravity at the held position [N·m/rad]",
                        lo=0.0),
         "hold_kd": Key("vec", [0.1] * 4, "hold: derivative gain [N·m·s/rad]", lo=0.0),
+        "max_tracking_error": Key("vec", [0.5] * 4, "abort the trial beyond this |q_d - q| "
+                                  "[rad]", lo=0.0, positive=True),
+        "limit_margin": Key("float", 0.01, "abort the trial this close to a joint limit "
+                            "[rad]", lo=0.0),
     },
     "graph": {
         "step_timeout": Key("float", 10.0, "lockstep: plant waits this long for a command [s]",

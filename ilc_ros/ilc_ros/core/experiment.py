@@ -22,6 +22,7 @@ from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, Robust
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.core.model import RobotModel, resolve_package_uri
 from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
+from ilc_ros.core.safety import Envelope
 from ilc_ros.core.trajectory import (
     Knots,
     ReferenceTable,
@@ -105,10 +106,17 @@ def build_law(cfg: dict[str, Any]) -> LearningLaw:
     return RobustLaw(lc["gamma"], qf, limit)
 
 
+def build_envelope(cfg: dict[str, Any], model: RobotModel) -> Envelope:
+    """The trial's safety envelope from ``safety.*`` and the model's joint limits."""
+    sc = cfg["safety"]
+    return Envelope(model.lower, model.upper, float(sc["limit_margin"]),
+                    np.asarray(sc["max_tracking_error"], dtype=np.float64))
+
+
 def build_monitor(cfg: dict[str, Any]) -> LearningMonitor:
     """The learning monitor of ``cfg['learning']``."""
     lc = cfg["learning"]
-    return LearningMonitor(lc["monitor"], lc["monitor_tolerance"])
+    return LearningMonitor(lc["monitor"], lc["monitor_tolerance"], lc["monitor_patience"])
 
 
 @dataclass
@@ -124,7 +132,11 @@ class TrialData:
     tau_id, tau_fb, tau_ilc, tau_cmd : (N, n) ndarray [N·m]
         The three parts and the saturated sum actually commanded.
     rmse, max_error : (n,) ndarray [rad]
-        Of ``q`` against the reference.
+        Of ``q`` against the reference, over the samples run.
+    aborted : str or None
+        Why the safety envelope aborted the trial; None when it ran to the end.
+    samples : int
+        Samples run: N, or the aborting sample's index + 1. Rows past it are NaN.
     """
 
     q: FloatArray
@@ -135,6 +147,8 @@ class TrialData:
     tau_cmd: FloatArray
     rmse: FloatArray
     max_error: FloatArray
+    aborted: str | None = None
+    samples: int = 0
 
 
 class Experiment:
@@ -196,7 +210,9 @@ class Experiment:
         """
         tr = self.cfg["trajectory"]
         key = "trajectory.amplitude" if tr["kind"] == "sine" else "trajectory.file"
-        lo, hi = self.model.lower, self.model.upper
+        # The abort envelope's margin counts: a reference inside it would abort every trial.
+        margin = float(self.cfg["safety"]["limit_margin"])
+        lo, hi = self.model.lower + margin, self.model.upper - margin
         qmin, qmax = self.ref.q.min(axis=0), self.ref.q.max(axis=0)
         if isinstance(self.trajectory, SineTrajectory):
             swing = np.abs(self.trajectory.amplitude)
@@ -214,10 +230,14 @@ class Experiment:
                 raise IlcConfigError(
                     key, tr[key.split(".")[1]],
                     f"{name} reaches [{qmin[j]:.4f}, {qmax[j]:.4f}] rad, outside its limits "
-                    f"[{lo[j]:.4f}, {hi[j]:.4f}] rad",
+                    f"less safety.limit_margin [{lo[j]:.4f}, {hi[j]:.4f}] rad",
                 )
 
     # -- factories shared with the nodes ----------------------------------------------------
+    def make_envelope(self) -> Envelope:
+        """The safety envelope every trial is checked against."""
+        return build_envelope(self.cfg, self.model)
+
     def make_pd(self) -> PDController:
         """The PD feedback of ``cfg['controller']``."""
         return build_pd(self.cfg)
@@ -244,14 +264,17 @@ class Experiment:
 
     # -- the offline trial --------------------------------------------------------------------
     def run_trial(
-        self, tau_ilc: FloatArray, trial: int, plant: Plant, pd: PDController
+        self, tau_ilc: FloatArray, trial: int, plant: Plant, pd: PDController,
+        envelope: Envelope | None = None,
     ) -> TrialData:
         """Run one trial with learned feedforward ``tau_ilc`` (N, n) [N·m], no ROS.
 
         Per sample: measure, PD, mix (eq. 3 with saturation), step the plant with the
         command held over the period. This is the order the node graph runs in, through
         the same calls (:meth:`Plant.measure`, :meth:`PDController.command`, :func:`mix`,
-        :meth:`Plant.step`), so both give bit-identical numbers.
+        :meth:`Plant.step`), so both give bit-identical numbers. With ``envelope``, a
+        measured sample outside it ends the trial there (no command for it), as the PD
+        node's check ends a lockstep trial.
 
         Raises
         ------
@@ -262,10 +285,13 @@ class Experiment:
         memory = np.asarray(tau_ilc, dtype=np.float64)
         if memory.shape != (n_s, self.n):
             raise IlcShapeError(f"tau_ilc: expected shape ({n_s}, {self.n}), got {memory.shape}")
-        q_log = np.empty((n_s, self.n))
-        qm_log = np.empty((n_s, self.n))
-        fb_log = np.empty((n_s, self.n))
-        cmd_log = np.empty((n_s, self.n))
+        q_log = np.full((n_s, self.n), np.nan)
+        qm_log = np.full((n_s, self.n), np.nan)
+        fb_log = np.full((n_s, self.n), np.nan)
+        cmd_log = np.full((n_s, self.n), np.nan)
+        check = envelope.check if envelope is not None else None
+        aborted: str | None = None
+        done = n_s
         plant.reset(ref.q[0], ref.qd[0], trial)
         pd.reset(ref.qd[0])
         limit = self.effort_limit
@@ -278,10 +304,14 @@ class Experiment:
             q_m, v_m = measure()
             q_log[i] = plant.q
             qm_log[i] = q_m
+            if check is not None and (aborted := check(q_des, q_m)) is not None:
+                aborted, done = f"sample {i}: {aborted}", i + 1
+                break
             tau_pd = command(q_des, v_des, q_m, v_m, (i * period_ns) * 1e-9)
             tau = mix(ilc_i, id_i, tau_pd, limit)
             fb_log[i] = tau_pd
             cmd_log[i] = tau
             step(tau)
         return TrialData(q_log, qm_log, self.tau_id, fb_log, memory, cmd_log,
-                         rmse(ref.q, q_log), max_abs_error(ref.q, q_log))
+                         rmse(ref.q[:done], q_log[:done]),
+                         max_abs_error(ref.q[:done], q_log[:done]), aborted, done)

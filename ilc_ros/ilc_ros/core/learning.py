@@ -116,8 +116,10 @@ class MonitorDecision:
     Attributes
     ----------
     status : str
-        ``"learning"``, ``"diverging"`` (growth seen, action ``none``), ``"stopped"``
-        (learning frozen) or ``"rolled_back"`` (memory reset to the best trial's).
+        ``"learning"``, ``"diverging"`` (growth seen, action ``none``), ``"skipped"``
+        (growth seen, action ``stop``, patience left: this trial's update is dropped),
+        ``"stopped"`` (learning frozen) or ``"rolled_back"`` (memory reset to the best
+        trial's; learning resumes from it while patience is left).
     learn : bool
         Whether the next trial's memory may be updated from this trial.
     use_best : bool
@@ -140,10 +142,17 @@ class LearningMonitor:
         ``tolerance`` (relative).
     tolerance : float
         Allowed relative growth, e.g. 0.1 for 10 %.
+    patience : int
+        Consecutive tripped trials before learning freezes for good. 1 freezes at the
+        first; more lets learning resume after a one-off disturbance (a scheduling stall
+        on a wall-clock arm), having skipped (``stop``) or undone (``rollback``) the
+        disturbed trial's update.
     """
 
     action: str = "none"
     tolerance: float = 0.1
+    patience: int = 1
+    strikes: int = 0
     best_rmse: FloatArray | None = None
     best_trial: int = -1
     frozen: bool = False
@@ -154,6 +163,10 @@ class LearningMonitor:
             raise IlcConfigError("learning.monitor", self.action, f"one of {MONITOR_ACTIONS}")
         if not self.tolerance >= 0:
             raise IlcConfigError("learning.monitor_tolerance", self.tolerance, "must be >= 0")
+        if isinstance(self.patience, bool) or not isinstance(self.patience, int) \
+                or self.patience < 1:
+            raise IlcConfigError("learning.monitor_patience", self.patience,
+                                 "must be an integer >= 1")
 
     def observe(self, trial: int, rmse: FloatArray) -> MonitorDecision:
         """Record trial ``trial``'s per-joint RMSE (n,) [rad] and decide what comes next."""
@@ -164,15 +177,18 @@ class LearningMonitor:
         if self.best_rmse is None:
             self.best_rmse, self.best_trial = r.copy(), trial
             return MonitorDecision("learning", learn=True)
+        # Judged against the best trial's own figures (the memory a rollback restores),
+        # not a per-joint minimum over several trials that no single memory reached.
         grew = bool(np.any(r > self.best_rmse * (1.0 + self.tolerance)))
         if float(np.sum(r)) < float(np.sum(self.best_rmse)) and not grew:
-            self.best_trial = trial
-        self.best_rmse = np.minimum(self.best_rmse, r)
+            self.best_trial, self.best_rmse = trial, r.copy()
         if not grew:
+            self.strikes = 0
             return MonitorDecision("learning", learn=True)
         if self.action == "none":
             return MonitorDecision("diverging", learn=True)
-        self.frozen = True
+        self.strikes += 1
+        self.frozen = self.strikes >= self.patience
         if self.action == "stop":
-            return MonitorDecision("stopped", learn=False)
+            return MonitorDecision("stopped" if self.frozen else "skipped", learn=False)
         return MonitorDecision("rolled_back", learn=False, use_best=True)

@@ -22,8 +22,11 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
 
+from ilc_ros.conversions import StateGuard
 from ilc_ros.core.config import SCHEMA, validate_config
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.experiment import build_model
+from ilc_ros.core.model import RobotModel
 
 __all__ = [
     "STATE_QOS", "LATCHED_QOS", "EVENT_QOS", "MODES", "IlcNode", "spin_nodes", "node_main",
@@ -94,6 +97,27 @@ class IlcNode(Node):
             raw["seed"] = raw["seed"]["value"]
         self.cfg = validate_config(raw)
         self.joints: list[str] = list(self.cfg["robot"]["joints"])
+        self.rejected: dict[str, int] = {}
+        self._reject_logged: dict[str, float] = {}
+
+    def reject(self, what: str, exc: Exception) -> None:
+        """Count a rejected input and log it, at most once a second per input.
+
+        The throttle is ours: rclpy's ``throttle_duration_sec`` inspects the caller's
+        frame on every call (about 0.2 ms, measured), which under a stream of bad
+        messages starved the real-time loop.
+        """
+        self.rejected[what] = n = self.rejected.get(what, 0) + 1
+        now = time.monotonic()
+        if now - self._reject_logged.get(what, -1e9) >= 1.0:
+            self._reject_logged[what] = now
+            self.get_logger().warn(f"rejected {what}: {exc} ({n} so far)")
+
+    def state_guard(self, model: RobotModel | None = None) -> StateGuard:
+        """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` (loads the URDF)."""
+        if model is None:
+            model = build_model(self.cfg)
+        return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
 
     def next_deadline(self) -> float | None:
         """Wall time (``time.perf_counter``) of this node's next paced action, if any."""
@@ -194,6 +218,8 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
         code = 0
     finally:
         for node in nodes:
+            if node.rejected:
+                node.get_logger().warn(f"rejected inputs in all: {node.rejected}")
             node.destroy_node()
         rclpy.try_shutdown()
     return code

@@ -54,6 +54,21 @@ class HardwarePhase:
         self.homing, self.attempts = True, self.attempts + 1
         return knots, self.n_home
 
+    def homing_feedforward(self, tau0: FloatArray) -> FloatArray:
+        """The learned feedforward the homing phase plays: (n_home, n) [N·m].
+
+        It blends from 0 to ``tau0`` (the memory's first sample) along the move's own
+        quintic profile and holds it while the arm settles. The arm then comes to rest
+        under the very law that starts the trial (ID + PD + learned sample 0), not under
+        PD plus gravity alone, whose static error from unmodelled payload and friction
+        (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
+        undo: it is the trial's initial condition.
+        """
+        t = np.arange(self.n_home) / self.exp.rate
+        s = np.clip(t / self.hw["home_time"], 0.0, 1.0)
+        blend = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
+        return np.outer(blend, np.asarray(tau0, dtype=np.float64))
+
     def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
         """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
         if t >= self.hw["home_time"] and self.settle.update(t, q, v):

@@ -66,3 +66,47 @@ class TrialClock:
     def time(self, ns: int) -> float:
         """Trial time of a stamp [s], as the offline loop forms it."""
         return (ns - self.start_ns) * 1e-9
+
+
+class FeedforwardPacer:
+    """Which grid stamps a feedforward node (ID, ILC) answers for one ``/joint_states``.
+
+    Feedforward depends on trial time only, so on the simulated grid (``ahead``) a node
+    answers the *next* sample as soon as one arrives: only PD and the mixer then stand
+    between a sample and its command. Sample 0 is answered at ``start``, and again only
+    when the plant resends it (its first answer went out before the mixer had matched).
+    A stamp not newer than the last one seen (a repeat, a stamp going backwards, a
+    malformed message's) asks for nothing: a bad stream cannot make it publish more.
+
+    Parameters
+    ----------
+    ahead : bool
+        Answer one period ahead (the simulated grid) or the sample itself (hardware,
+        whose stamps are not on a known grid).
+    """
+
+    def __init__(self, ahead: bool) -> None:
+        self.ahead = ahead
+        self.last_ns = -1
+        self.first_seen = 0
+
+    def started(self) -> None:
+        """A trial's ``start``: sample 0 has been answered once."""
+        self.first_seen = 0
+
+    def targets(self, tr: TrialClock, ns: int) -> list[int]:
+        """Stamps [ns] to answer for a sample stamped ``ns``, each inside the trial."""
+        out: list[int] = []
+        resent = False
+        if self.ahead and ns == tr.start_ns:
+            self.first_seen += 1
+            resent = self.first_seen > 1
+            if resent:
+                out.append(ns)
+        if ns <= self.last_ns and not resent:
+            return out
+        self.last_ns = max(self.last_ns, ns)
+        t = ns + (tr.period_ns if self.ahead else 0)
+        if tr.locate(t) is not None:
+            out.append(t)
+        return out

@@ -3,10 +3,12 @@
 Sums ``/ilc/effort/{inverse_dynamics,feedback,learning}`` answering the same
 ``/joint_states`` stamp and publishes exactly one ``/effort_controller/commands``
 (ros2_control's JointGroupEffortController input) per sample, plus (real time) the same
-command stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time a
-contributor silent for longer than ``safety.watchdog_timeout`` is dropped; without
-feedback the arm is held (PD plus gravity at the position where the hold began: never
-zero torque under gravity).
+command stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time
+and on hardware, a contributor silent for longer than ``safety.watchdog_timeout`` while
+samples flow, or an ``abort`` event (the PD node's safety envelope, the manager), makes
+it hold the arm for the rest of the trial: PD plus gravity at the position where the
+hold began, never zero torque under gravity. A silent contributor is also reported as a
+``fault`` event, which aborts the trial.
 """
 
 from __future__ import annotations
@@ -44,17 +46,21 @@ class EffortMixerNode(IlcNode):
         self.timeout = float(s["watchdog_timeout"])
         self.realtime = self.mode != "lockstep"
         self.jmap = JointMap(self.joints)
+        self.guard = self.state_guard(self.model)
+        self.holding: str | None = None  # why the arm is held this trial
+        self.keep_last = False  # idle hold continues the last command (after homing)
+        self.hold_bias = np.zeros(len(self.joints))
+        self.last_tau = np.zeros(len(self.joints))
         self.total = JointStateWriter(self.joints)
         self.cmd = Float64MultiArray()
         self.buf: dict[int, list[FloatArray | None]] = {}
         self.last_ns = -1
-        self.last_seen = [time.monotonic()] * 3
+        # When the oldest sample still unanswered by each contributor arrived [s]
+        self.waiting: list[float | None] = [None, None, None]
+        self.answered_at = [0.0, 0.0, 0.0]  # when each contributor last answered [s]
         self.stale = [False] * 3
         self.state: tuple[int, FloatArray, FloatArray] | None = None
         self.hold_q: FloatArray | None = None
-        self.last_emit = time.monotonic()
-        self.js_time = 0.0
-        self.first_js: float | None = None
         self.window = (0, 0)  # [start, end) stamps of the running trial [ns]
         self.prepared_start: object = None
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
@@ -71,10 +77,19 @@ class EffortMixerNode(IlcNode):
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         if ev["event"] == "start":
+            # [first, last grid sample]: what TrialClock.locate answers, so no sample in
+            # the window goes unanswered by design (the watchdog would call it a fault).
             n = int(ev.get("n_samples", 0))
-            self.window = (int(ev["start_ns"]), int(ev["start_ns"]) + n * int(
-                ev.get("period_ns", 0)))
-            self.hold_q = None
+            self.window = (int(ev["start_ns"]), int(ev["start_ns"]) + (n - 1) * int(
+                ev.get("period_ns", 0)) + 1)
+            self.hold_q, self.keep_last = None, False
+        elif ev["event"] == "end" and ev.get("status") == "homing" and ev.get("settled"):
+            # The arm rests at q_d(0) under the homing law: hold that command until the
+            # trial starts, not PD plus gravity, which would let it sag back by the
+            # static error the homing feedforward removed.
+            self.keep_last = True
+        elif ev["event"] == "abort" and self.holding is None:
+            self._begin_hold(f"trial {ev.get('trial')} aborted: {ev.get('reason')}")
         elif ev["event"] == "prepare" and ev.get("start_ns") != self.prepared_start:
             # A new trial. Contributions for it may already be here (events and efforts
             # are not ordered across topics): keep those, drop the old trial's. A repeated
@@ -83,32 +98,39 @@ class EffortMixerNode(IlcNode):
             start = int(ev.get("start_ns", 0))
             self.buf = {t: v for t, v in self.buf.items() if t >= start}
             self.last_ns = -1
-            self.last_seen = [time.monotonic()] * 3
+            self.window = (0, 0)  # the previous phase is over, whatever its length
+            self.waiting = [None, None, None]
             self.stale = [False] * 3
             self.hold_q = None
-            self.first_js = None
+            self.holding = None
         elif ev["event"] == "shutdown":
             self.finish(0)
 
     def on_state(self, msg: JointState) -> None:
         try:
-            q = self.jmap.take(msg.name, msg.position, "position")
-            v = self.jmap.take(msg.name, msg.velocity, "velocity")
+            ns, q, v = self.guard.take(msg)
         except IlcError as exc:
-            self.get_logger().warn(f"rejected /joint_states: {exc}", throttle_duration_sec=1.0)
+            self.reject(topics.JOINT_STATES, exc)
             return
-        ns = stamp_ns(msg.header.stamp)
+        assert v is not None
         self.state = (ns, q, v)
+        if self.holding is not None:
+            if ns > self.last_ns:
+                self._emit(ns, self._hold_effort())
+            return
         if self.mode == "hardware" and not self.window[0] <= ns < self.window[1]:
             # Between trials a real arm is held (PD plus gravity where it stopped), not
             # left to the last command.
             if ns > self.last_ns:
                 self._emit(ns, self._hold_effort())
             return
-        self.js_time = time.monotonic()
-        if self.first_js is None:
-            self.first_js = self.js_time
-        if self.realtime:
+        if self.realtime and self.window[0] <= ns < self.window[1] and ns > self.last_ns:
+            # The sample now waits for every contributor that has not answered it yet
+            # (the feedforward nodes usually have: they answer one sample ahead).
+            now = time.monotonic()
+            slot = self.buf.get(ns)
+            self.waiting = [w if w is not None or (slot is not None and slot[k] is not None)
+                            else now for k, w in enumerate(self.waiting)]
             self.watchdog()
 
     def on_contribution(self, k: int, msg: JointState) -> None:
@@ -116,16 +138,16 @@ class EffortMixerNode(IlcNode):
         try:
             tau = self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
-            self.get_logger().warn(f"rejected {SOURCES[k]}: {exc}", throttle_duration_sec=1.0)
+            self.reject(SOURCES[k], exc)
             return
         # Liveness first: while the arm is held every sample is answered by the hold, so
         # a late answer must still count as a sign of life or the hold would never end.
-        self.last_seen[k] = time.monotonic()
+        self.waiting[k] = None
+        self.answered_at[k] = time.monotonic()
         if self.stale[k]:
             self.stale[k] = False
-            self.hold_q = None
-            self.get_logger().info(f"{SOURCES[k]} is back")
-        if ns <= self.last_ns:
+            self.get_logger().info(f"{SOURCES[k]} is back; the arm stays held this trial")
+        if ns <= self.last_ns or self.holding is not None:
             return
         slot = self.buf.setdefault(ns, [None, None, None])
         slot[k] = tau
@@ -133,26 +155,22 @@ class EffortMixerNode(IlcNode):
 
     def _try_emit(self, ns: int) -> None:
         slot = self.buf.get(ns)
-        if slot is None or any(slot[k] is None and not self.stale[k] for k in range(3)):
+        if slot is None or self.holding is not None or any(p is None for p in slot):
             return
-        if self.stale[_FB]:
-            return  # watchdog() holds the arm
-        z = np.zeros(len(self.joints))
-        parts = [z if p is None else p for p in slot]
         try:
-            tau = mix(parts[_ILC], parts[_ID], parts[_FB], self.limit)
+            tau = mix(slot[_ILC], slot[_ID], slot[_FB], self.limit)  # type: ignore[arg-type]
         except IlcError as exc:
             self.get_logger().error(f"sample {ns}: {exc}; holding")
             tau = self._hold_effort()
         self._emit(ns, tau)
 
     def _emit(self, ns: int, tau: FloatArray) -> None:
+        self.last_tau = tau
         self.cmd.data = tau.tolist()
         self.cmd_pub.publish(self.cmd)
         if self.realtime:  # the plant times its answers with it
             self.total_pub.publish(self.total.effort(ns, tau))
         self.last_ns = ns
-        self.last_emit = time.monotonic()
         for old in [t for t in self.buf if t <= ns]:
             del self.buf[old]
 
@@ -162,34 +180,42 @@ class EffortMixerNode(IlcNode):
         _, q, v = self.state
         if self.hold_q is None:
             self.hold_q = q.copy()
-        tau = self.model.gravity(q) + self.hold_kp * (self.hold_q - q) - self.hold_kd * v
+            self.hold_bias = self.last_tau - self.model.gravity(q) if self.keep_last \
+                else np.zeros(len(self.joints))
+        tau = self.model.gravity(q) + self.hold_bias + self.hold_kp * (self.hold_q - q) \
+            - self.hold_kd * v
         return np.asarray(np.clip(tau, -self.limit, self.limit))
 
-    def watchdog(self) -> None:
-        """Real time only: mark silent contributors stale; hold if feedback is gone.
+    def _begin_hold(self, why: str) -> None:
+        self.holding, self.hold_q, self.keep_last = why, None, False
+        self.get_logger().error(f"holding the arm (PD plus gravity): {why}")
+        if self.state is not None and self.state[0] > self.last_ns:
+            self._emit(self.state[0], self._hold_effort())
 
-        A contributor is judged only while samples flow (a sample came within the
-        timeout), so the quiet between trials marks nobody stale.
+    def watchdog(self) -> None:
+        """Real time only: a silent contributor is a fault; the arm is held at once.
+
+        A contributor is silent when a sample of the trial has waited longer than the
+        timeout since it *arrived here* with no answer from it, while another
+        contributor has answered since: the quiet between trials marks nobody, and a
+        stall of this whole process or machine (samples and answers are then late
+        together) is not mistaken for a dead node.
         """
         now = time.monotonic()
-        if self.first_js is None or now - self.js_time > self.timeout:
-            return
         for k in range(3):
-            if not self.stale[k] and now - max(self.last_seen[k], self.first_js) > self.timeout:
+            since = self.waiting[k]
+            silent = 0.0 if since is None else now - since
+            others = max(self.answered_at[j] for j in range(3) if j != k)
+            if not self.stale[k] and silent > self.timeout and others > since:
                 self.stale[k] = True
-                self.get_logger().error(
-                    f"{SOURCES[k]} silent for more than "
-                    f"{1e3 * self.timeout:.0f} ms while samples flow: dropped"
-                    + ("; holding the arm" if k == _FB else ""))
+                why = f"{SOURCES[k]} silent for {1e3 * silent:.1f} ms while samples flow"
                 self.events.publish(event_msg("fault", -1, source=SOURCES[k],
-                                              reason="watchdog"))
-        if self.state is None:
-            return
-        ns = self.state[0]
-        if self.stale[_FB] and ns > self.last_ns:
-            self._emit(ns, self._hold_effort())
-        elif ns in self.buf:
-            self._try_emit(ns)
+                                              reason="watchdog", silent_ms=1e3 * silent,
+                                              wall_ns=time.time_ns()))
+                if self.holding is None:
+                    self._begin_hold(why)
+        if self.state is not None and self.state[0] in self.buf:
+            self._try_emit(self.state[0])
 
 
 def main(args: list[str] | None = None) -> None:

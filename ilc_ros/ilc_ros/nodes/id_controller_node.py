@@ -29,7 +29,7 @@ from ilc_ros.core.controllers import inverse_dynamics_table
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_model
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
 
 
 class IdControllerNode(IlcNode):
@@ -45,8 +45,8 @@ class IdControllerNode(IlcNode):
         self.ref_msg: JointTrajectory | None = None
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
+        self.pacer = FeedforwardPacer(self.ahead)
         self.first_sent = -1
-        self.first_seen = 0
         self.pub = self.create_publisher(JointState, topics.EFFORT_ID, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
@@ -98,26 +98,16 @@ class IdControllerNode(IlcNode):
         tr, table = self.trial, self.table
         if tr is None or table is None:
             return
-        # On the simulated grid the next stamp is known: answer it now, so that only
-        # PD and the mixer stand between a sample and its command.
-        if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
-            # Sample 0 was answered at 'start'. The plant sends it again only when no
-            # command came (that answer went out before the mixer's subscription had
-            # matched, on a loaded machine): then answer it again too.
-            self.first_seen += 1
-            if self.first_seen > 1:
-                self.pub.publish(self.out.effort(tr.start_ns, table[0]))
-        ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
-        loc = tr.locate(ns)
-        if loc is not None:
-            self.pub.publish(self.out.effort(ns, tr.row(table, *loc)))
+        for t in self.pacer.targets(tr, stamp_ns(msg.header.stamp)):
+            i, frac = tr.locate(t) or (0, 0.0)  # inside the trial: targets() checked
+            self.pub.publish(self.out.effort(t, tr.row(table, i, frac)))
 
     def _publish_first(self, ev: dict[str, Any]) -> None:
         tr, table = self.trial, self.table
         if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial \
                 and self.first_sent != tr.trial:
             self.first_sent = tr.trial  # a repeated start must not repeat sample 0
-            self.first_seen = 0
+            self.pacer.started()
             self.pub.publish(self.out.effort(tr.start_ns, table[0]))
 
 

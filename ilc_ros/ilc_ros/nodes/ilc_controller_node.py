@@ -35,7 +35,7 @@ from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
 from ilc_ros.core.learning import LearningLaw
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
 
 #: After the end event, wait this long [s] for feedback samples still in flight.
 STRAGGLER_WAIT = 2.0
@@ -57,8 +57,8 @@ class IlcControllerNode(IlcNode):
         self.ff_msg: Float64MultiArray | None = None
         self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"
+        self.pacer = FeedforwardPacer(self.ahead)
         self.first_sent = -1
-        self.first_seen = 0
         self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
@@ -93,7 +93,7 @@ class IlcControllerNode(IlcNode):
                 and self.memory is not None and ev["trial"] == self.trial.trial \
                 and self.first_sent != self.trial.trial:
             self.first_sent = self.trial.trial  # a repeated start must not repeat sample 0
-            self.first_seen = 0
+            self.pacer.started()
             self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
             if ev.get("status") not in ("aborted", "homing"):
@@ -133,15 +133,9 @@ class IlcControllerNode(IlcNode):
         tr, mem = self.trial, self.memory
         if tr is None or mem is None:
             return
-        # Simulated grid: answer the next stamp now (see id_controller_node).
-        if self.ahead and stamp_ns(msg.header.stamp) == tr.start_ns:
-            self.first_seen += 1  # a resent sample 0: answer it again (id_controller_node)
-            if self.first_seen > 1:
-                self.pub.publish(self.out.effort(tr.start_ns, mem[0]))
-        ns = stamp_ns(msg.header.stamp) + (tr.period_ns if self.ahead else 0)
-        loc = tr.locate(ns)
-        if loc is not None:
-            self.pub.publish(self.out.effort(ns, tr.row(mem, *loc)))
+        for t in self.pacer.targets(tr, stamp_ns(msg.header.stamp)):
+            i, frac = tr.locate(t) or (0, 0.0)  # inside the trial: targets() checked
+            self.pub.publish(self.out.effort(t, tr.row(mem, i, frac)))
 
     def on_feedback(self, msg: JointState) -> None:
         tr, fb = self.trial, self.fb
@@ -154,7 +148,7 @@ class IlcControllerNode(IlcNode):
             i = loc[0] + (1 if loc[1] >= 0.5 else 0)  # off-grid rate: nearest grid sample
             fb[min(i, fb.shape[0] - 1)] = self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
-            self.get_logger().warn(f"rejected feedback: {exc}", throttle_duration_sec=1.0)
+            self.reject(topics.EFFORT_FB, exc)
         if self.ending is not None and not np.isnan(fb[-1, 0]):
             self._check_end()
 

@@ -25,7 +25,6 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.conversions import (
     NS,
-    JointMap,
     array_crc,
     event_msg,
     feedforward_from_msg,
@@ -33,11 +32,11 @@ from ilc_ros.conversions import (
     ns_time,
     parse_event,
     reference_msg,
-    stamp_ns,
 )
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.learning import MonitorDecision
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._hardware import HardwarePhase
@@ -83,7 +82,8 @@ class IterationManagerNode(IlcNode):
         self.q = np.full_like(self.memory, np.nan)
         self.t_wall = 0.0
         self.rt_stats: dict[str, float] = {}
-        self.jmap = JointMap(self.joints)
+        self.guard = self.state_guard(self.exp.model)
+        self.abort_reason: str | None = None
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
         self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
@@ -98,6 +98,7 @@ class IterationManagerNode(IlcNode):
         self.plant_done = self.got_truth = self.plant_started = False
         self.hw = HardwarePhase(self.exp, self.cfg)
         self.phase_n, self.phase_crc = self.exp.n_samples, 0
+        self.phase_ref, self.ref_sent = self.ref_msg, 0.0
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
         self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         if resume:
@@ -119,7 +120,8 @@ class IterationManagerNode(IlcNode):
             raise IlcConfigError("manager.resume", str(self.out), f"no run to resume: {exc}") \
                 from exc
         for t in done:
-            self.monitor.observe(int(t["index"]), np.asarray(t["rmse"]))
+            if t["status"] != "aborted":  # as in the run: aborted trials are not judged
+                self.monitor.observe(int(t["index"]), np.asarray(t["rmse"]))
         self.memory = load_memory(self.out, k) if k else self.memory
         if self.monitor.best_trial >= 0:
             self.best_memory = load_memory(self.out, self.monitor.best_trial)
@@ -147,9 +149,7 @@ class IterationManagerNode(IlcNode):
                 self.fail(f"trial {self.k}: no 'ready' from {missing} within "
                           f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
             elif now - self.last_send > RESEND:
-                self.send("prepare", start_ns=self.start_ns, n_samples=self.phase_n,
-                          period_ns=self.exp.period_ns, feedforward_crc=self.phase_crc,
-                          homing=self.hw.homing)
+                self.send_prepare()
         elif self.state == "running" and now - self.last_send > RESEND and \
                 self.mode != "hardware" and not self.plant_started:
             self.send("start", start_ns=self.start_ns, n_samples=self.phase_n,
@@ -162,11 +162,17 @@ class IterationManagerNode(IlcNode):
         elif self.state == "closing" and now - self.since > 0.5:
             self.finish(0)
 
+    def send_prepare(self) -> None:
+        self.send("prepare", start_ns=self.start_ns, n_samples=self.phase_n,
+                  period_ns=self.exp.period_ns, feedforward_crc=self.phase_crc,
+                  homing=self.hw.homing)
+
     def send(self, event: str, **fields: object) -> None:
         self.events.publish(event_msg(event, self.k, **fields))
         self.last_send = time.monotonic()
 
     def prepare(self) -> None:
+        self.abort_reason = None
         if self.mode == "hardware" and not self.hw.homed:
             self.prepare_homing()
             return
@@ -189,6 +195,7 @@ class IterationManagerNode(IlcNode):
         self.goto("preparing")
 
     def publish_phase(self, ref: JointTrajectory, memory: np.ndarray) -> None:
+        self.phase_ref, self.ref_sent = ref, time.monotonic()
         self.ref_pub.publish(ref)
         self.ff_pub.publish(feedforward_msg(memory))
         self.phase_n, self.phase_crc = memory.shape[0], array_crc(memory)
@@ -203,11 +210,11 @@ class IterationManagerNode(IlcNode):
         if self.hw.attempts > 3:
             self.fail(f"trial {self.k}: the arm did not settle at q_d(0) in 3 homing moves")
             return
-        knots, n_home = plan
+        knots, _ = plan
         self.start_ns = self.hw.latest[0] + round(  # type: ignore[index]
             self.cfg["hardware"]["start_lead"] * NS)
         self.publish_phase(reference_msg(knots, self.joints, self.start_ns),
-                           np.zeros((n_home, len(self.joints))))
+                           self.hw.homing_feedforward(self.memory[0]))
         self.ready.clear()
         self.goto("preparing")
 
@@ -220,7 +227,15 @@ class IterationManagerNode(IlcNode):
     def on_reset_done(self, fut: object) -> None:
         resp = fut.result()  # type: ignore[attr-defined]
         if resp is None or not resp.success:
-            self.get_logger().warn(f"plant reset refused: {getattr(resp, 'message', '')}")
+            self.get_logger().warn(f"plant reset refused: {getattr(resp, 'message', '')}",
+                                   throttle_duration_sec=1.0)
+            if time.monotonic() - self.ref_sent > 1.0:
+                # The controllers may all be ready before the plant's subscriptions
+                # matched: it then missed the (volatile) 'prepare', which is not resent
+                # once everyone else is ready, and maybe the reference. Send both again.
+                self.ref_pub.publish(self.phase_ref)
+                self.send_prepare()
+                self.ref_sent = time.monotonic()
             self.goto("preparing")
             return
         self.start()
@@ -233,22 +248,21 @@ class IterationManagerNode(IlcNode):
 
     def on_sample(self, msg: JointState) -> None:
         """Hardware: homing progress, and the samples a trial is scored on."""
-        ns = stamp_ns(msg.header.stamp)
         try:
-            q = self.jmap.take(msg.name, msg.position, "position")
-            v = self.jmap.take(msg.name, msg.velocity, "velocity")
+            ns, q, v = self.guard.take(msg)
         except IlcError as exc:
-            self.get_logger().warn(f"rejected sample: {exc}", throttle_duration_sec=1.0)
+            self.reject(topics.JOINT_STATES, exc)
             return
+        assert v is not None
         if self.hw.latest is not None and ns <= self.hw.latest[0]:
-            return  # stamps must increase
+            return  # a repeated stamp: nothing new
         self.hw.latest = (ns, q, v)
         if self.state != "running" or ns < self.start_ns:
             return
         if self.hw.homing:
             verdict = self.hw.homing_sample((ns - self.start_ns) * 1e-9, q, v)
             if verdict != "moving":
-                self.send("end", status="homing")
+                self.send("end", status="homing", settled=verdict == "settled")
                 err, speed = self.hw.settle.worst(q, v)
                 self.get_logger().info(f"trial {self.k}: homing {verdict} (error {err:.4f} "
                                        f"rad, speed {speed:.4f} rad/s)")
@@ -283,8 +297,14 @@ class IterationManagerNode(IlcNode):
         elif kind == "plant_done" and ev["trial"] == self.k and self.state == "running":
             self.rt_stats = {k: v for k, v in ev.items() if k not in ("event", "trial", "status")}
             self.plant_done = True
+            if ev.get("status") == "aborted" and self.abort_reason is None:
+                self.abort_reason = "the plant ended the trial early"
             if self.got_truth or self.mode == "hardware":
                 self.end_trial("done")
+        elif kind in ("abort", "fault") and ev.get("source") and self.state == "running" \
+                and not self.hw.homing and self.abort_reason is None \
+                and (kind == "fault" or ev["trial"] == self.k):
+            self.on_abort(ev)
         elif kind == "recorded" and ev["trial"] == self.k and self.state == "recording":
             self.next_trial()
 
@@ -300,16 +320,38 @@ class IterationManagerNode(IlcNode):
         if not count:
             self.fail(f"trial {self.k}: no samples were received")
             return
-        self.decision = self.monitor.observe(self.k, r)
+        extra: dict[str, object] = dict(self.rt_stats)
+        if self.abort_reason is not None:  # never learned from, nor judged
+            self.decision = MonitorDecision("aborted", learn=False)
+            extra["abort_reason"] = self.abort_reason
+        else:
+            self.decision = self.monitor.observe(self.k, r)
         if self.monitor.best_trial == self.k:
             self.best_memory = self.memory
         self.summary.add_trial(
             self.k, r, self.decision.status, max_error=max_err, samples=count,
-            wall_s=round(time.perf_counter() - self.t_wall, 3), **self.rt_stats)
+            wall_s=round(time.perf_counter() - self.t_wall, 3), **extra)
         self.get_logger().info(f"trial {self.k}/{self.iterations} rmse "
                                f"{np.array2string(r, precision=5)} rad {self.decision.status}")
         self.goto("learning")
         self.send("end", status=self.decision.status, rmse=r.tolist(), samples=count)
+        if self.abort_reason is not None:
+            self.advance()  # the ILC node does not update after an aborted trial
+
+    def on_abort(self, ev: dict[str, object]) -> None:
+        """A trip of the safety envelope (``abort``) or a dead contributor (``fault``)."""
+        # A fault aborts the trial but not the run: a stalled node that recovers answers
+        # the next 'prepare'; a dead one does not, and the runner, which sees the process
+        # die, names it and stops the graph.
+        self.abort_reason = f"{ev['source']}: {ev.get('reason')}"
+        if ev["event"] == "fault":
+            self.abort_reason += f" (silent {float(ev.get('silent_ms', 0.0)):.1f} ms)"
+        self.get_logger().error(f"trial {self.k} aborted by {self.abort_reason}; "
+                                "the mixer holds the arm")
+        if self.mode == "hardware":
+            self.end_trial("aborted")
+        else:  # the simulated plant ends its trial; the recorder closes the bag
+            self.send("abort", reason=self.abort_reason)
 
     def on_next(self, msg: Float64MultiArray) -> None:
         if self.state != "learning":
@@ -325,6 +367,10 @@ class IterationManagerNode(IlcNode):
             self.memory = nxt
         elif self.decision.use_best:
             self.memory = self.best_memory
+        self.advance()
+
+    def advance(self) -> None:
+        """The next trial's memory is settled: store it, then record or go on."""
         if self.k < self.iterations:  # stored now: what --resume continues from
             save_memory(self.out, self.k + 1, self.memory)
         if self.wait_recorder:

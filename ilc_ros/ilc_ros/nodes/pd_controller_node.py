@@ -14,7 +14,6 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.conversions import (
-    JointMap,
     JointStateWriter,
     event_msg,
     parse_event,
@@ -22,7 +21,7 @@ from ilc_ros.conversions import (
     stamp_ns,
 )
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import build_pd
+from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._trial import TrialClock
 
@@ -31,12 +30,15 @@ class PdControllerNode(IlcNode):
     """The PD feedback of ``controller.*``; see :class:`ilc_ros.core.controllers.PDController`."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("pd_controller", ["controller"], **kwargs)
+        super().__init__("pd_controller", ["controller", "safety"], **kwargs)
         self.pd = build_pd(self.cfg)
-        self.jmap = JointMap(self.joints)
+        model = build_model(self.cfg)
+        self.guard = self.state_guard(model)
+        self.envelope = build_envelope(self.cfg, model)
+        self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
+        self.homing = False
         self.trial: TrialClock | None = None
         self.pending: dict[str, Any] | None = None
-        self.rejected = 0
         self.out = JointStateWriter(self.joints)
         self.pub = self.create_publisher(JointState, topics.EFFORT_FB, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
@@ -75,6 +77,7 @@ class PdControllerNode(IlcNode):
             self.get_logger().error(f"bad reference for trial {ev['trial']}: {exc}")
             return
         self.trial = TrialClock(int(ev["trial"]), start, period, ref)
+        self.homing = bool(ev.get("homing", False))
         self.pd.reset(ref.qd[0])
         self.pending = None
         self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
@@ -83,23 +86,32 @@ class PdControllerNode(IlcNode):
         tr = self.trial
         if tr is None:
             return
-        ns = stamp_ns(msg.header.stamp)
-        loc = tr.locate(ns)
+        loc = tr.locate(stamp_ns(msg.header.stamp))
         if loc is None:
             return
+        if self.tripped == tr.start_ns:
+            return  # aborted: the mixer holds the arm
         try:
-            q = self.jmap.take(msg.name, msg.position, "position")
-            v = self.jmap.take(msg.name, msg.velocity, "velocity") \
-                if self.pd.velocity == "measured" else q
+            ns, q, v = self.guard.take(msg, velocity=self.pd.velocity == "measured")
             i, frac = loc
-            tau = self.pd.command(tr.row(tr.ref.q, i, frac), tr.row(tr.ref.qd, i, frac), q, v,
-                                  tr.time(ns))
+            q_des = tr.row(tr.ref.q, i, frac)
+            if (why := self.envelope.check(q_des, q, limits=not self.homing)) is not None:
+                self._trip(tr, f"sample {i}: {why}")
+                return
+            tau = self.pd.command(q_des, tr.row(tr.ref.qd, i, frac), q,
+                                  q if v is None else v, tr.time(ns))
         except IlcError as exc:
-            self.rejected += 1
-            self.get_logger().warn(f"rejected /joint_states at {ns} ns: {exc} "
-                                   f"({self.rejected} so far)", throttle_duration_sec=1.0)
+            self.reject(topics.JOINT_STATES, exc)
             return
         self.pub.publish(self.out.effort(ns, tau))
+
+    def _trip(self, tr: TrialClock, why: str) -> None:
+        # The same check at the same sample as the offline loop (Experiment.run_trial).
+        self.tripped = tr.start_ns
+        what = "homing of trial" if self.homing else "trial"
+        self.get_logger().error(f"{what} {tr.trial} aborted: {why}")
+        self.events.publish(event_msg("abort", tr.trial, reason=why, source=self.get_name(),
+                                      homing=self.homing))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -41,7 +41,7 @@ from ilc_ros.conversions import (
     stamp_ns,
 )
 from ilc_ros.core.checks import FloatArray, as_vector
-from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
 from ilc_ros.core.experiment import build_model, build_plant
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 
@@ -68,7 +68,7 @@ class SimPlantNode(IlcNode):
         self.waiting_since: float | None = None
         self.latest_cmd: FloatArray | None = None
         self.deadline: float | None = None
-        self.rejected = 0
+        self.absurd = 10.0 * np.asarray(self.cfg["robot"]["effort_limit"], dtype=np.float64)
         self.pub_wall: list[float] = []
         self.answered: dict[int, float] = {}
         self.on_time = 0
@@ -151,14 +151,16 @@ class SimPlantNode(IlcNode):
             self.pub_wall.append(time.perf_counter())
 
     def on_command(self, msg: Float64MultiArray) -> None:
+        # Non-finite, wrong-length and absurd (beyond 10x the effort limit: no mixer sends
+        # that) commands are rejected; anything else is saturated by the actuator model.
         try:
             tau = as_vector(np.frombuffer(msg.data, dtype=np.float64)
                             if not isinstance(msg.data, list) else msg.data,
                             len(self.joints), "command")
+            if np.any(np.abs(tau) > self.absurd):
+                raise IlcValueError(f"command {tau} N·m beyond 10x the effort limit")
         except IlcError as exc:
-            self.rejected += 1
-            self.get_logger().warn(f"rejected command: {exc} ({self.rejected} so far)",
-                                   throttle_duration_sec=1.0)
+            self.reject(topics.COMMANDS, exc)
             return
         if self.mode != "lockstep":
             self.latest_cmd = tau

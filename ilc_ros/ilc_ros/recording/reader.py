@@ -131,7 +131,12 @@ class TrialRecord:
     off_grid : dict of str to int
         Per grid topic, messages whose stamp is not on the grid or outside ``0..N-1``.
     duplicates : dict of str to int
-        Per grid topic, messages for a sample that already had one (the last one wins).
+        Per grid topic, messages for a sample that already had one (the first one
+        wins: a foreign publisher copying a sample's stamp comes after it).
+    malformed : dict of str to int
+        Per topic, messages skipped as a node would reject them: a configured joint
+        missing, a field's length unlike the names', a non-finite value (what a fuzzer
+        or a foreign publisher on the topic leaves in a bag).
     """
 
     path: Path
@@ -163,6 +168,7 @@ class TrialRecord:
     missing: dict[str, int] = field(default_factory=dict)
     off_grid: dict[str, int] = field(default_factory=dict)
     duplicates: dict[str, int] = field(default_factory=dict)
+    malformed: dict[str, int] = field(default_factory=dict)
 
     @property
     def n_samples(self) -> int:
@@ -322,6 +328,7 @@ class _Stamped:
     seen: np.ndarray
     off_grid: int = 0
     duplicates: int = 0
+    malformed: int = 0
 
 
 def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
@@ -333,16 +340,24 @@ def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
         if i is None:
             out.off_grid += 1
             continue
+        try:
+            cols = grid.columns(list(msg.name), topic)
+        except BagError:
+            out.malformed += 1
+            continue
+        fields = [np.asarray(src, dtype=np.float64) for src in
+                  (msg.position, msg.velocity, msg.effort)]
+        if any(len(f) and (len(f) != len(msg.name) or not np.all(np.isfinite(f)))
+               for f in fields):
+            out.malformed += 1
+            continue
         if out.seen[i]:
             out.duplicates += 1
+            continue
         out.seen[i] = True
-        cols = grid.columns(list(msg.name), topic)
-        for dst, src in ((out.position, msg.position), (out.velocity, msg.velocity),
-                         (out.effort, msg.effort)):
-            if len(src):
-                if len(src) != len(msg.name):
-                    raise BagError(f"{topic}: {len(src)} values for {len(msg.name)} names")
-                dst[i] = np.asarray(src, dtype=np.float64)[cols]
+        for dst, f in zip((out.position, out.velocity, out.effort), fields, strict=True):
+            if len(f):
+                dst[i] = f[cols]
     return out
 
 
@@ -579,6 +594,7 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
     missing: dict[str, int] = {}
     off_grid: dict[str, int] = {}
     dups: dict[str, int] = {}
+    malformed: dict[str, int] = {}
 
     def field_of(topic: str, attr: str) -> FloatArray:
         st = bag.states(topic)
@@ -588,6 +604,7 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
         missing[topic] = int(n_s - st.seen.sum())
         off_grid[topic] = st.off_grid
         dups[topic] = st.duplicates
+        malformed[topic] = st.malformed
         return np.asarray(getattr(st, attr))
 
     q, q_source = bag.q()
@@ -595,11 +612,11 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
         field_of(q_source, "position")  # its counts
     else:
         missing[q_source] = int(np.isnan(q[:, 0]).sum())
-    cmd_msgs = bag.msgs(tp.COMMANDS)
+    cmd_msgs = [(ts, m) for ts, m in bag.msgs(tp.COMMANDS)
+                if len(m.data) == n and np.all(np.isfinite(np.asarray(m.data)))]
+    malformed[tp.COMMANDS] = len(bag.msgs(tp.COMMANDS)) - len(cmd_msgs)
     commands = np.full((len(cmd_msgs), n), np.nan)
     for k, (_, m) in enumerate(cmd_msgs):
-        if len(m.data) != n:
-            raise BagError(f"{tp.COMMANDS}: {len(m.data)} efforts for {n} joints")
         commands[k] = m.data
     has_total = bag.counts.get(tp.EFFORT_TOTAL, 0) > 0 and bag.states(tp.EFFORT_TOTAL) is not None
     return TrialRecord(
@@ -618,6 +635,7 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
         feedforward_next=bag.matrix(tp.FEEDFORWARD_NEXT, after_start=True, last=True),
         events=bag.events, config=bag.config, config_yaml=bag.config_yaml,
         message_counts=dict(bag.counts), missing=missing, off_grid=off_grid, duplicates=dups,
+        malformed=malformed,
     )
 
 

@@ -1,0 +1,30 @@
+"""Unit tier: the controller nodes' trial bookkeeping (no ROS graph needed)."""
+
+from __future__ import annotations
+
+import numpy as np
+from ilc_ros.core.trajectory import ReferenceTable
+from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
+
+
+def _clock(n: int = 5, start: int = 1000, period: int = 10) -> TrialClock:
+    z = np.zeros((n, 2))
+    return TrialClock(0, start, period, ReferenceTable(np.arange(n) * period * 1e-9, z, z, z))
+
+
+def test_pacer_answers_the_next_sample_once() -> None:
+    tr, p = _clock(), FeedforwardPacer(ahead=True)
+    assert p.targets(tr, 1000) == [1010]  # sample 0 itself went out at 'start'
+    assert p.targets(tr, 1010) == [1020]
+    assert p.targets(tr, 1010) == []  # a repeat asks for nothing
+    assert p.targets(tr, 1000) == [1000, 1010]  # a resent sample 0 is answered again
+    assert p.targets(tr, 1005) == []  # backwards
+    assert p.targets(tr, 1040) == []  # the last sample has no next one
+
+
+def test_pacer_on_hardware_answers_each_new_stamp() -> None:
+    tr, p = _clock(), FeedforwardPacer(ahead=False)
+    assert p.targets(tr, 1003) == [1003]
+    assert p.targets(tr, 1003) == []
+    assert p.targets(tr, 999) == []  # before the trial
+    assert p.targets(tr, 1041) == []  # after its last grid sample
