@@ -15,18 +15,15 @@ import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
-from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.conversions import (
     JointMap,
-    JointStateWriter,
     array_crc,
     event_msg,
     feedforward_from_msg,
     feedforward_msg,
     parse_event,
-    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.checks import FloatArray
@@ -34,61 +31,45 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
 from ilc_ros.core.learning import LearningLaw
-from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
+from ilc_ros.nodes._follower import TrialFollower
 from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
 
 #: After the end event, wait this long [s] for feedback samples still in flight.
 STRAGGLER_WAIT = 2.0
 
 
-class IlcControllerNode(IlcNode):
+class IlcControllerNode(TrialFollower):
     """Feedforward ``tau_ilc`` and the update of ``learning.*``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("ilc_controller", ["learning", "trial"], **kwargs)
+        super().__init__("ilc_controller", ["learning", "trial"], topics.EFFORT_ILC, **kwargs)
         self.law: LearningLaw = build_law(self.cfg)
         self.jmap = JointMap(self.joints)
-        self.trial: TrialClock | None = None
         self.memory: FloatArray | None = None
         self.fb: FloatArray | None = None
-        self.pending: dict[str, Any] | None = None
         self.ending: tuple[int, float] | None = None
-        self.ref_msg: JointTrajectory | None = None
         self.ff_msg: Float64MultiArray | None = None
-        self.out = JointStateWriter(self.joints)
         self.ahead = self.mode != "hardware"
         self.pacer = FeedforwardPacer(self.ahead)
         self.first_sent = -1
-        self.pub = self.create_publisher(JointState, topics.EFFORT_ILC, STATE_QOS)
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
-        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
-        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
-                                 LATCHED_QOS)
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD, self.on_feedforward,
                                  LATCHED_QOS)
-        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
         self.create_subscription(JointState, topics.EFFORT_FB, self.on_feedback, STATE_QOS)
         self.create_timer(0.05, self._check_end, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def on_reference(self, msg: JointTrajectory) -> None:
-        self.ref_msg = msg
-        self._try_ready()
-
     def on_feedforward(self, msg: Float64MultiArray) -> None:
         self.ff_msg = msg
-        self._try_ready()
+        self.try_ready()
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         kind = ev["event"]
         if kind == "prepare":
-            if self._is_current(ev):  # a repeat: the answer was lost, not the state
-                self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
-                return
-            self.pending = ev
-            self._try_ready()
+            self.follow_prepare(ev)
         elif kind == "start" and self.ahead and self.trial is not None \
                 and self.memory is not None and ev["trial"] == self.trial.trial \
                 and self.first_sent != self.trial.trial:
@@ -102,32 +83,18 @@ class IlcControllerNode(IlcNode):
         elif kind == "shutdown":
             self.finish(0)
 
-    def _is_current(self, ev: dict[str, Any]) -> bool:
-        return self.trial is not None and self.pending is None and self.trial.matches(ev)
-
-    def _try_ready(self) -> None:
-        ev, ref_msg, ff_msg = self.pending, self.ref_msg, self.ff_msg
-        if ev is None or ref_msg is None or ff_msg is None:
-            return
-        if stamp_ns(ref_msg.header.stamp) != ev["start_ns"]:
-            return
-        try:
-            memory = feedforward_from_msg(ff_msg)
-            if array_crc(memory) != ev["feedforward_crc"]:
-                return  # an older memory; the one announced is still on its way
-            period = int(ev["period_ns"])
-            start, ref = reference_table(ref_msg, self.joints, int(ev["n_samples"]), period)
-            if memory.shape != ref.q.shape:
-                raise IlcError(f"feedforward {memory.shape} does not fit the grid {ref.q.shape}")
-        except IlcError as exc:
-            self.get_logger().error(f"bad input for trial {ev['trial']}: {exc}")
-            return
-        self.trial = TrialClock(int(ev["trial"]), start, period, ref)
+    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
+        if self.ff_msg is None:
+            return False
+        memory = feedforward_from_msg(self.ff_msg)
+        if array_crc(memory) != ev["feedforward_crc"]:
+            return False  # an older memory; the one announced is still on its way
+        if memory.shape != tr.ref.q.shape:
+            raise IlcError(f"feedforward {memory.shape} does not fit the grid {tr.ref.q.shape}")
         self.memory = memory
         self.fb = np.full_like(memory, np.nan)
-        self.pending = None
         self.ending = None
-        self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
+        return True
 
     def on_state(self, msg: JointState) -> None:
         tr, mem = self.trial, self.memory

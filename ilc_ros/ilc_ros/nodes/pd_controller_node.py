@@ -10,77 +10,44 @@ from typing import Any
 
 from sensor_msgs.msg import JointState
 from std_msgs.msg import String
-from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.conversions import (
-    JointStateWriter,
     event_msg,
     parse_event,
-    reference_table,
     stamp_ns,
 )
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
-from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._common import STATE_QOS, run
+from ilc_ros.nodes._follower import TrialFollower
 from ilc_ros.nodes._trial import TrialClock
 
 
-class PdControllerNode(IlcNode):
+class PdControllerNode(TrialFollower):
     """The PD feedback of ``controller.*``; see :class:`ilc_ros.core.controllers.PDController`."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("pd_controller", ["controller", "safety"], **kwargs)
+        super().__init__("pd_controller", ["controller", "safety"], topics.EFFORT_FB, **kwargs)
         self.pd = build_pd(self.cfg)
         model = build_model(self.cfg)
         self.guard = self.state_guard(model)
         self.envelope = build_envelope(self.cfg, model)
         self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
         self.homing = False
-        self.trial: TrialClock | None = None
-        self.pending: dict[str, Any] | None = None
-        self.out = JointStateWriter(self.joints)
-        self.pub = self.create_publisher(JointState, topics.EFFORT_FB, STATE_QOS)
-        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
-        self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
-                                 LATCHED_QOS)
-        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
-        self.ref_msg: JointTrajectory | None = None
-
-    def on_reference(self, msg: JointTrajectory) -> None:
-        self.ref_msg = msg
-        self._try_ready()
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         if ev["event"] == "prepare":
-            if self._is_current(ev):  # a repeat: the answer was lost, not the state
-                self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
-                return
-            self.pending = ev
-            self._try_ready()
+            self.follow_prepare(ev)
         elif ev["event"] == "shutdown":
             self.finish(0)
 
-    def _is_current(self, ev: dict[str, Any]) -> bool:
-        return self.trial is not None and self.pending is None and self.trial.matches(ev)
-
-    def _try_ready(self) -> None:
-        ev, msg = self.pending, self.ref_msg
-        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
-            return
-        try:
-            period = int(ev["period_ns"])
-            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), period)
-        except IlcError as exc:
-            self.get_logger().error(f"bad reference for trial {ev['trial']}: {exc}")
-            return
-        self.trial = TrialClock(int(ev["trial"]), start, period, ref)
+    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
         self.homing = bool(ev.get("homing", False))
-        self.pd.reset(ref.qd[0])
-        self.pending = None
-        self.events.publish(event_msg("ready", self.trial.trial, node=self.get_name()))
+        self.pd.reset(tr.ref.qd[0])
+        return True
 
     def on_state(self, msg: JointState) -> None:
         tr = self.trial
