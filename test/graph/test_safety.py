@@ -132,7 +132,10 @@ def test_fuzzed_topics_change_nothing_finite(tmp_path: Path,
     assert sum(sent.values()) >= 10_000, reps
     for rep in reps.values():
         assert rep["totals"] > 0 and rep["bad_totals"] == 0, rep
-        assert rep["truth_finite"] is True, rep
+    # The plant's truth (one large latched message at the trial's end) must reach at
+    # least one of the busy fuzzers, and none may find a non-finite sample in it.
+    truths = [rep["truth_finite"] for rep in reps.values()]
+    assert True in truths and False not in truths, reps
     trial = _trials(out)[0]
     assert trial["samples"] == 30000 and trial["status"] == "learning", trial
     assert np.all(np.isfinite(trial["rmse"])) and np.all(np.asarray(trial["rmse"]) < 0.2)
