@@ -117,7 +117,6 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=1000.0,
                     help="messages per second: fuzz, not a flood that starves the graph")
     ap.add_argument("--seconds", type=float, default=120.0, help="give up after this long")
-    ap.add_argument("--only", default="", help="debug: send only this kind, e.g. state_nan")
     ap.add_argument("--topics", choices=("states", "commands", "both"), default="both",
                     help="which topic(s) to fuzz: one process each publishes faster")
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
@@ -126,8 +125,7 @@ def main() -> None:
     node = Fuzzer()
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    sent: dict[str, int] = {}
-    during = 0
+    sent: dict[str, int] = {}  # only while a trial runs
     end = time.monotonic() + a.seconds
     t_next = 0.0
     try:
@@ -143,18 +141,15 @@ def main() -> None:
             for j in range(BURST):
                 state = bool(j % 2) if a.topics == "both" else a.topics == "states"
                 kind, msg = node.bad_state(k + j) if state else node.bad_command(k + j)
-                if a.only and kind != a.only:
-                    continue
                 (node.js_pub if state else node.cmd_pub).publish(msg)
-                during += 1 if a.only else 0
                 sent[kind] = sent.get(kind, 0) + 1
-            during += BURST if not a.only else 0
         t_wait = time.monotonic() + 10.0  # the plant's truth comes at the trial's end
         while node.truth_finite is None and time.monotonic() < t_wait:
             ex.spin_once(timeout_sec=0.05)
     finally:
         with open(a.report, "w") as fh:
-            json.dump({"sent": sent, "sent_total": sum(sent.values()), "during_trial": during,
+            total = sum(sent.values())
+            json.dump({"sent": sent, "sent_total": total, "during_trial": total,
                        "totals": node.totals, "bad_totals": node.bad_totals,
                        "truth_finite": node.truth_finite}, fh)
         node.destroy_node()

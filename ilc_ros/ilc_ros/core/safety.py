@@ -10,7 +10,7 @@ lockstep and offline abort at the same sample.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -38,6 +38,8 @@ class Envelope:
     upper: FloatArray
     margin: float
     max_error: FloatArray
+    _lo: FloatArray = field(init=False, repr=False)
+    _hi: FloatArray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         n = len(self.lower)
@@ -48,6 +50,9 @@ class Envelope:
         if not np.all(np.asarray(self.max_error) > 0.0):
             raise IlcConfigError("safety.max_tracking_error", list(self.max_error),
                                  "must be > 0 on every joint")
+        # Checked every sample: the bounds once, here.
+        object.__setattr__(self, "_lo", np.asarray(self.lower) + self.margin)
+        object.__setattr__(self, "_hi", np.asarray(self.upper) - self.margin)
 
     def check(self, q_des: FloatArray, q: FloatArray, limits: bool = True) -> str | None:
         """Why the sample breaks the envelope, or None when it does not.
@@ -73,7 +78,7 @@ class Envelope:
                     f"{self.max_error[j]:.4f} rad")
         if not limits:
             return None
-        lo, hi = q < self.lower + self.margin, q > self.upper - self.margin
+        lo, hi = q < self._lo, q > self._hi
         if lo.any() or hi.any():
             j = int(np.argmax(lo | hi))
             lim = self.lower[j] if lo[j] else self.upper[j]

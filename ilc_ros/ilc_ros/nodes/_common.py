@@ -21,11 +21,13 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from sensor_msgs.msg import JointState
 
+from ilc_ros import topics
 from ilc_ros.conversions import StateGuard
+from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.config import SCHEMA, validate_config
-from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.experiment import build_model
+from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.model import RobotModel
 
 __all__ = [
@@ -113,11 +115,20 @@ class IlcNode(Node):
             self._reject_logged[what] = now
             self.get_logger().warn(f"rejected {what}: {exc} ({n} so far)")
 
-    def state_guard(self, model: RobotModel | None = None) -> StateGuard:
-        """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` (loads the URDF)."""
-        if model is None:
-            model = build_model(self.cfg)
+    def state_guard(self, model: RobotModel) -> StateGuard:
+        """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` and ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
+
+    def admit_state(self, guard: StateGuard, msg: JointState
+                    ) -> tuple[int, FloatArray, FloatArray] | None:
+        """``(stamp [ns], q [rad], v [rad/s])`` of an admissible sample; else count it."""
+        try:
+            ns, q, v = guard.take(msg)
+        except IlcError as exc:
+            self.reject(topics.JOINT_STATES, exc)
+            return None
+        assert v is not None  # asked for
+        return ns, q, v
 
     def next_deadline(self) -> float | None:
         """Wall time (``time.perf_counter``) of this node's next paced action, if any."""

@@ -17,11 +17,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.conversions import JointStateWriter, event_msg, reference_table, stamp_ns
+from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
-from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
 
-__all__ = ["TrialFollower"]
+__all__ = ["TrialFollower", "FeedforwardFollower"]
 
 
 class TrialFollower(IlcNode):
@@ -87,3 +88,38 @@ class TrialFollower(IlcNode):
             return
         self.trial, self.pending = tr, None
         self.events.publish(event_msg("ready", tr.trial, node=self.get_name()))
+
+
+class FeedforwardFollower(TrialFollower):
+    """A :class:`TrialFollower` whose contribution is a table on the trial's grid.
+
+    The ID and ILC nodes: feedforward depends on trial time only, so a sample is answered
+    with the table's row for the stamps :class:`~ilc_ros.nodes._trial.FeedforwardPacer`
+    names (the next one on the simulated grid), and sample 0 at ``start``.
+    """
+
+    def __init__(self, name: str, sections: list[str], effort_topic: str,
+                 **kwargs: Any) -> None:
+        super().__init__(name, sections, effort_topic, **kwargs)
+        # Hardware stamps are not on a known grid: answer each sample itself there.
+        self.pacer = FeedforwardPacer(self.mode != "hardware")
+        self.first_sent = -1
+
+    def answer(self, msg: JointState, table: FloatArray) -> None:
+        """Publish ``table`` (N, n) [N·m] at the stamps a ``/joint_states`` asks for."""
+        tr = self.trial
+        if tr is None:
+            return
+        for t in self.pacer.targets(tr, stamp_ns(msg.header.stamp)):
+            loc = tr.locate(t)
+            if loc is not None:
+                self.pub.publish(self.out.effort(t, tr.row(table, *loc)))
+
+    def answer_first(self, ev: dict[str, Any], table: FloatArray | None) -> None:
+        """At ``start`` on the simulated grid: sample 0, once per trial."""
+        tr = self.trial
+        if self.pacer.ahead and tr is not None and table is not None \
+                and ev["trial"] == tr.trial and self.first_sent != tr.trial:
+            self.first_sent = tr.trial  # a repeated start must not repeat sample 0
+            self.pacer.started()
+            self.pub.publish(self.out.effort(tr.start_ns, table[0]))

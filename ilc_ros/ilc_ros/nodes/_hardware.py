@@ -64,10 +64,9 @@ class HardwarePhase:
         (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
         undo: it is the trial's initial condition.
         """
-        t = np.arange(self.n_home) / self.exp.rate
-        s = np.clip(t / self.hw["home_time"], 0.0, 1.0)
-        blend = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
-        return np.outer(blend, np.asarray(tau0, dtype=np.float64))
+        tau0 = np.asarray(tau0, dtype=np.float64)
+        blend = QuinticMove(np.zeros_like(tau0), tau0, self.hw["home_time"])
+        return blend.evaluate(np.arange(self.n_home) / self.exp.rate)[0]
 
     def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
         """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""

@@ -107,24 +107,18 @@ class EffortMixerNode(IlcNode):
             self.finish(0)
 
     def on_state(self, msg: JointState) -> None:
-        try:
-            ns, q, v = self.guard.take(msg)
-        except IlcError as exc:
-            self.reject(topics.JOINT_STATES, exc)
+        if (state := self.admit_state(self.guard, msg)) is None:
             return
-        assert v is not None
-        self.state = (ns, q, v)
-        if self.holding is not None:
+        self.state = state
+        ns = state[0]
+        in_trial = self.window[0] <= ns < self.window[1]
+        if self.holding is not None or (self.mode == "hardware" and not in_trial):
+            # Held: after an abort, and on a real arm between trials (PD plus gravity
+            # where it stopped, not the last command left in force).
             if ns > self.last_ns:
                 self._emit(ns, self._hold_effort())
             return
-        if self.mode == "hardware" and not self.window[0] <= ns < self.window[1]:
-            # Between trials a real arm is held (PD plus gravity where it stopped), not
-            # left to the last command.
-            if ns > self.last_ns:
-                self._emit(ns, self._hold_effort())
-            return
-        if self.realtime and self.window[0] <= ns < self.window[1] and ns > self.last_ns:
+        if in_trial and ns > self.last_ns:  # (subscribed in real time and on hardware only)
             # The sample now waits for every contributor that has not answered it yet
             # (the feedforward nodes usually have: they answer one sample ahead).
             now = time.monotonic()
@@ -214,8 +208,6 @@ class EffortMixerNode(IlcNode):
                                               wall_ns=time.time_ns()))
                 if self.holding is None:
                     self._begin_hold(why)
-        if self.state is not None and self.state[0] in self.buf:
-            self._try_emit(self.state[0])
 
 
 def main(args: list[str] | None = None) -> None:

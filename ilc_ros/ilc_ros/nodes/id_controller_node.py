@@ -16,19 +16,16 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    parse_event,
-    stamp_ns,
-)
+from ilc_ros.conversions import parse_event
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import inverse_dynamics_table
 from ilc_ros.core.experiment import build_model
 from ilc_ros.nodes._common import STATE_QOS, run
-from ilc_ros.nodes._follower import TrialFollower
-from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
+from ilc_ros.nodes._follower import FeedforwardFollower
+from ilc_ros.nodes._trial import TrialClock
 
 
-class IdControllerNode(TrialFollower):
+class IdControllerNode(FeedforwardFollower):
     """Feedforward ``tau_id`` from ``robot.urdf`` (the nominal model)."""
 
     def __init__(self, **kwargs: object) -> None:
@@ -36,9 +33,6 @@ class IdControllerNode(TrialFollower):
         self.cfg["config_dir"] = str(Path.cwd())
         self.model = build_model(self.cfg)
         self.table: FloatArray | None = None
-        self.ahead = self.mode != "hardware"  # hardware stamps are not on a known grid
-        self.pacer = FeedforwardPacer(self.ahead)
-        self.first_sent = -1
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
 
     def on_event(self, msg: String) -> None:
@@ -46,7 +40,7 @@ class IdControllerNode(TrialFollower):
         if ev["event"] == "prepare":
             self.follow_prepare(ev)
         elif ev["event"] == "start":
-            self._publish_first(ev)
+            self.answer_first(ev, self.table)
         elif ev["event"] == "shutdown":
             self.finish(0)
 
@@ -60,20 +54,8 @@ class IdControllerNode(TrialFollower):
         return True
 
     def on_state(self, msg: JointState) -> None:
-        tr, table = self.trial, self.table
-        if tr is None or table is None:
-            return
-        for t in self.pacer.targets(tr, stamp_ns(msg.header.stamp)):
-            i, frac = tr.locate(t) or (0, 0.0)  # inside the trial: targets() checked
-            self.pub.publish(self.out.effort(t, tr.row(table, i, frac)))
-
-    def _publish_first(self, ev: dict[str, Any]) -> None:
-        tr, table = self.trial, self.table
-        if self.ahead and tr is not None and table is not None and ev["trial"] == tr.trial \
-                and self.first_sent != tr.trial:
-            self.first_sent = tr.trial  # a repeated start must not repeat sample 0
-            self.pacer.started()
-            self.pub.publish(self.out.effort(tr.start_ns, table[0]))
+        if self.table is not None:
+            self.answer(msg, self.table)
 
 
 def main(args: list[str] | None = None) -> None:

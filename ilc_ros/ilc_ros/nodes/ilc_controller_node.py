@@ -32,14 +32,14 @@ from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
 from ilc_ros.core.learning import LearningLaw
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
-from ilc_ros.nodes._follower import TrialFollower
-from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
+from ilc_ros.nodes._follower import FeedforwardFollower
+from ilc_ros.nodes._trial import TrialClock
 
 #: After the end event, wait this long [s] for feedback samples still in flight.
 STRAGGLER_WAIT = 2.0
 
 
-class IlcControllerNode(TrialFollower):
+class IlcControllerNode(FeedforwardFollower):
     """Feedforward ``tau_ilc`` and the update of ``learning.*``."""
 
     def __init__(self, **kwargs: object) -> None:
@@ -50,9 +50,6 @@ class IlcControllerNode(TrialFollower):
         self.fb: FloatArray | None = None
         self.ending: tuple[int, float] | None = None
         self.ff_msg: Float64MultiArray | None = None
-        self.ahead = self.mode != "hardware"
-        self.pacer = FeedforwardPacer(self.ahead)
-        self.first_sent = -1
         self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
                                               LATCHED_QOS)
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD, self.on_feedforward,
@@ -70,12 +67,8 @@ class IlcControllerNode(TrialFollower):
         kind = ev["event"]
         if kind == "prepare":
             self.follow_prepare(ev)
-        elif kind == "start" and self.ahead and self.trial is not None \
-                and self.memory is not None and ev["trial"] == self.trial.trial \
-                and self.first_sent != self.trial.trial:
-            self.first_sent = self.trial.trial  # a repeated start must not repeat sample 0
-            self.pacer.started()
-            self.pub.publish(self.out.effort(self.trial.start_ns, self.memory[0]))
+        elif kind == "start":
+            self.answer_first(ev, self.memory)
         elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
             if ev.get("status") not in ("aborted", "homing"):
                 self.ending = (self.trial.trial, time.monotonic())
@@ -97,12 +90,8 @@ class IlcControllerNode(TrialFollower):
         return True
 
     def on_state(self, msg: JointState) -> None:
-        tr, mem = self.trial, self.memory
-        if tr is None or mem is None:
-            return
-        for t in self.pacer.targets(tr, stamp_ns(msg.header.stamp)):
-            i, frac = tr.locate(t) or (0, 0.0)  # inside the trial: targets() checked
-            self.pub.publish(self.out.effort(t, tr.row(mem, i, frac)))
+        if self.memory is not None:
+            self.answer(msg, self.memory)
 
     def on_feedback(self, msg: JointState) -> None:
         tr, fb = self.trial, self.fb

@@ -248,12 +248,9 @@ class IterationManagerNode(IlcNode):
 
     def on_sample(self, msg: JointState) -> None:
         """Hardware: homing progress, and the samples a trial is scored on."""
-        try:
-            ns, q, v = self.guard.take(msg)
-        except IlcError as exc:
-            self.reject(topics.JOINT_STATES, exc)
+        if (state := self.admit_state(self.guard, msg)) is None:
             return
-        assert v is not None
+        ns, q, v = state
         if self.hw.latest is not None and ns <= self.hw.latest[0]:
             return  # a repeated stamp: nothing new
         self.hw.latest = (ns, q, v)
@@ -271,7 +268,7 @@ class IterationManagerNode(IlcNode):
             return
         self.hw.samples.append((ns, q))
         if ns - self.start_ns >= (self.exp.n_samples - 1) * self.exp.period_ns:
-            self.end_trial("done")
+            self.end_trial()
 
     def on_true_trajectory(self, msg: Float64MultiArray) -> None:
         if self.state != "running":
@@ -285,7 +282,7 @@ class IterationManagerNode(IlcNode):
             self.q[:] = q
             self.got_truth = True
             if self.plant_done:
-                self.end_trial("done")
+                self.end_trial()
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
@@ -300,7 +297,7 @@ class IterationManagerNode(IlcNode):
             if ev.get("status") == "aborted" and self.abort_reason is None:
                 self.abort_reason = "the plant ended the trial early"
             if self.got_truth or self.mode == "hardware":
-                self.end_trial("done")
+                self.end_trial()
         elif kind in ("abort", "fault") and ev.get("source") and self.state == "running" \
                 and not self.hw.homing and self.abort_reason is None \
                 and (kind == "fault" or ev["trial"] == self.k):
@@ -308,7 +305,7 @@ class IterationManagerNode(IlcNode):
         elif kind == "recorded" and ev["trial"] == self.k and self.state == "recording":
             self.next_trial()
 
-    def end_trial(self, how: str) -> None:
+    def end_trial(self) -> None:
         if self.mode == "hardware":
             r, max_err, count = self.hw.score(self.start_ns)
         else:
@@ -349,7 +346,7 @@ class IterationManagerNode(IlcNode):
         self.get_logger().error(f"trial {self.k} aborted by {self.abort_reason}; "
                                 "the mixer holds the arm")
         if self.mode == "hardware":
-            self.end_trial("aborted")
+            self.end_trial()
         else:  # the simulated plant ends its trial; the recorder closes the bag
             self.send("abort", reason=self.abort_reason)
 
