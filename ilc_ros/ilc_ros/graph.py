@@ -369,7 +369,10 @@ def _watch(procs: list[_Proc], out: Path, quiet: bool) -> int:
                 _stop_all([p for p in procs if p is not manager], 5.0)
                 _print_progress(out, shown, quiet)
                 return 0
-            what = f"exited with code {rc}" if rc >= 0 else f"was killed by signal {-rc}"
+            what = f"exited with code {rc}" if rc >= 0 else \
+                f"was killed by signal {-rc} ({signal.Signals(-rc).name})"
+            if rc == -signal.SIGXCPU:
+                what += ": it ran under SCHED_FIFO for seconds without blocking"
             if rc == 0:
                 what = "exited before the experiment finished"
             print(f"node {pr.name} {what}; last log lines ({pr.log}):\n{pr.tail()}",

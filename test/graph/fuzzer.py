@@ -14,6 +14,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import resource
 import time
 
 import numpy as np
@@ -33,7 +35,10 @@ BURST = 32  # messages per burst: this one-thread process also receives 2,000 ms
 class Fuzzer(Node):
     def __init__(self) -> None:
         super().__init__("fuzzer")
-        qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE)
+        # The writer keeps every sample until all readers have it: with a short history a
+        # slow reader (the other fuzzer, a busy node) made the writer overwrite samples
+        # before PD had them, and PD counted only 80% of what was sent (seen in CI).
+        qos = QoSProfile(depth=20000, reliability=ReliabilityPolicy.RELIABLE)
         latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL)
         self.js_pub = self.create_publisher(JointState, "/joint_states", qos)
@@ -120,7 +125,15 @@ def main() -> None:
     ap.add_argument("--topics", choices=("states", "commands", "both"), default="both",
                     help="which topic(s) to fuzz: one process each publishes faster")
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="SCHED_FIFO priority: the graph's own in real time (see main)")
     a = ap.parse_args()
+    if a.rt_priority > 0:
+        # A normal-priority DDS peer of SCHED_FIFO nodes on 2 cores livelocked the graph
+        # once (two nodes at 100 % CPU, nothing logged, fuzzers starved): share the
+        # nodes' priority, so a waiter that yields lets this process run.
+        resource.setrlimit(resource.RLIMIT_RTTIME, (5_000_000, 10_000_000))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
     rclpy.init()
     node = Fuzzer()
     ex = SingleThreadedExecutor()

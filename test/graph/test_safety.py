@@ -107,7 +107,8 @@ def test_fuzzed_topics_change_nothing_finite(tmp_path: Path,
     fuzzers = {topic: subprocess.Popen(
         [sys.executable, str(FUZZER), "--topics", topic, "--count", count, "--rate", rate,
          "--seconds", "75", "--report", str(tmp_path / f"fuzz_{topic}.json"),
-         "--tag", str(tmp_path)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+         "--tag", str(tmp_path), "--rt-priority", "20"],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for topic, (count, rate) in rates.items()}
     out = tmp_path / "run"
     try:

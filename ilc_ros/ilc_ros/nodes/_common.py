@@ -8,6 +8,7 @@ same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
 from __future__ import annotations
 
 import os
+import resource
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -184,6 +185,10 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     return max((n.exit_code or 0) for n in nodes)
 
 
+#: RLIMIT_RTTIME soft limit [µs] for real-time-scheduled nodes (SIGXCPU; hard limit twice).
+RT_CPU_LIMIT_US = 5_000_000
+
+
 def realtime_priority() -> str:
     """Apply ``ILC_RT_PRIORITY`` (SCHED_FIFO priority, set by the runner in real time).
 
@@ -194,10 +199,16 @@ def realtime_priority() -> str:
     if prio <= 0:
         return "normal scheduling"
     try:
+        # A SCHED_FIFO thread that never blocks starves every normal process on the
+        # machine, the runner too (seen here: two nodes spinning at 100 % on 2 cores with a
+        # normal-priority DDS peer, a hang until killed by hand). The kernel turns that
+        # into SIGXCPU after RT_CPU_LIMIT s of CPU without blocking, so the runner names
+        # the node instead; a healthy node blocks every period.
+        resource.setrlimit(resource.RLIMIT_RTTIME, (RT_CPU_LIMIT_US, 2 * RT_CPU_LIMIT_US))
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-    except (OSError, AttributeError) as exc:
+    except (OSError, AttributeError, ValueError) as exc:
         return f"SCHED_FIFO {prio} refused ({exc}); normal scheduling"
-    return f"SCHED_FIFO priority {prio}"
+    return f"SCHED_FIFO priority {prio}, killed after {RT_CPU_LIMIT_US / 1e6:g} s without blocking"
 
 
 def node_main(factory: Callable[[], IlcNode], args: list[str] | None = None) -> int:

@@ -12,11 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    event_msg,
-    parse_event,
-    stamp_ns,
-)
+from ilc_ros.conversions import event_msg, parse_event
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.nodes._common import STATE_QOS, run
@@ -53,13 +49,18 @@ class PdControllerNode(TrialFollower):
         tr = self.trial
         if tr is None:
             return
-        loc = tr.locate(stamp_ns(msg.header.stamp))
-        if loc is None:
-            return
-        if self.tripped == tr.start_ns:
-            return  # aborted: the mixer holds the arm
+        # Guard first: a malformed sample is counted whatever its stamp says (a stamp from
+        # before the trial used to make it merely ignored, so under load PD counted only
+        # 80 % of the fuzzer's messages).
         try:
             ns, q, v = self.guard.take(msg, velocity=self.pd.velocity == "measured")
+        except IlcError as exc:
+            self.reject(topics.JOINT_STATES, exc)
+            return
+        loc = tr.locate(ns)
+        if loc is None or self.tripped == tr.start_ns:
+            return  # outside the trial, or aborted (the mixer holds the arm)
+        try:
             i, frac = loc
             q_des = tr.row(tr.ref.q, i, frac)
             if (why := self.envelope.check(q_des, q, limits=not self.homing)) is not None:
