@@ -1,5 +1,7 @@
 """``--processes composed``: every node class in one process on one EventsExecutor.
 
+With ``--record`` the recorder joins them; with ``--hardware`` the plant stays out.
+
 The same classes ``ros2 run`` starts one per process, held together the way a component
 container would; measured here about 7x faster in lockstep than five processes on 2
 cores, because no sample crosses a process boundary.
@@ -14,7 +16,7 @@ from ilc_ros.nodes._common import IlcNode, nodes_main
 __all__ = ["main", "NODE_CLASSES"]
 
 
-def _classes(mode: str) -> list[type[IlcNode]]:
+def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
     from ilc_ros.nodes.effort_mixer_node import EffortMixerNode
     from ilc_ros.nodes.id_controller_node import IdControllerNode
     from ilc_ros.nodes.ilc_controller_node import IlcControllerNode
@@ -28,6 +30,13 @@ def _classes(mode: str) -> list[type[IlcNode]]:
                                 IlcControllerNode]
     if mode != "hardware":
         out.append(SimPlantNode)
+    if record:
+        # In this process, not its own: a reader in another process made every publish of
+        # the graph's one thread cost more (measured: lockstep 3.2 -> 2.0 sim s per wall
+        # s with a second process that only subscribed), while this recorder's bulk
+        # take costs about 2 µs a message here.
+        from ilc_ros.nodes.bag_recorder_node import BagRecorderNode
+        out.append(BagRecorderNode)
     return [*out, IterationManagerNode]
 
 
@@ -38,7 +47,7 @@ def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
     mode = "hardware" if "--hardware" in argv else "sim"
-    return nodes_main(_classes(mode), argv, banner="composed graph")
+    return nodes_main(_classes(mode, "--record" in argv), argv, banner="composed graph")
 
 
 if __name__ == "__main__":

@@ -9,9 +9,10 @@ from __future__ import annotations
 import array
 import json
 import math
+import struct
 import zlib
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
@@ -24,7 +25,8 @@ from ilc_ros.core.errors import IlcShapeError, IlcValueError
 from ilc_ros.core.trajectory import Knots, ReferenceTable
 
 __all__ = [
-    "NS", "stamp_ns", "ns_time", "JointMap", "StateGuard", "JointStateWriter",
+    "NS", "stamp_ns", "ns_time", "RawJointState", "cdr_stamp_ns", "parse_joint_state",
+    "JointMap", "StateGuard", "JointStateWriter",
     "reference_msg", "reference_from_msg", "reference_table", "feedforward_msg",
     "feedforward_from_msg",
     "array_crc", "event_msg", "parse_event",
@@ -36,6 +38,96 @@ NS = 1_000_000_000
 def stamp_ns(t: Time) -> int:
     """``builtin_interfaces/Time`` as integer nanoseconds."""
     return int(t.sec) * NS + int(t.nanosec)
+
+
+class RawJointState(NamedTuple):
+    """The fields of a CDR-serialized ``sensor_msgs/JointState`` (:func:`parse_joint_state`)."""
+
+    ns: int  #: header stamp [ns]
+    name: tuple[str, ...]
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
+    effort: tuple[float, ...]
+
+
+_U32 = {"<": struct.Struct("<I"), ">": struct.Struct(">I")}
+_STAMP = {"<": struct.Struct("<iI"), ">": struct.Struct(">iI")}
+_HEAD = {"<": struct.Struct("<iII"), ">": struct.Struct(">iII")}  # stamp, frame_id length
+#: per byte order: the last name block's bytes (count included) and its names
+_LAST: dict[str, tuple[bytes, tuple[str, ...]]] = {"<": (b"", ()), ">": (b"", ())}
+
+
+def cdr_stamp_ns(data: bytes) -> int:
+    """Header stamp [ns] of a CDR-serialized message that starts with one (JointState,
+    Clock): int32 sec and uint32 nanosec after the 4-byte encapsulation header, whose
+    second byte gives the byte order."""
+    if len(data) < 12:
+        raise IlcValueError(f"a {len(data)}-byte message has no stamp")
+    sec, nsec = _STAMP["<" if data[1] == 1 else ">"].unpack_from(data, 4)
+    return int(sec) * NS + int(nsec)
+
+
+def parse_joint_state(data: bytes) -> RawJointState:
+    """The fields of a ``raw=True`` JointState, without building the rclpy message.
+
+    rclpy's deserialisation of a 4-joint JointState costs about 13 µs; this, a few
+    (a name block equal to the last one seen is not decoded again). The layout is
+    plain CDR (XCDR1, what rmw_fastrtps writes): alignment counts from the end of the
+    4-byte encapsulation header; a double sequence is aligned to 8 only when it has
+    elements.
+
+    Raises
+    ------
+    IlcValueError
+        The bytes are not a JointState (truncated, or lengths beyond the buffer).
+    """
+    try:
+        e = "<" if data[1] == 1 else ">"
+        sec, nsec, flen = _HEAD[e].unpack_from(data, 4)
+        p = 16 + flen
+        p += -p % 4  # (p - 4) % 4 == p % 4
+        last = _LAST[e]
+        block = last[0]
+        if block and data[p:p + len(block)] == block:
+            names, p = last[1], p + len(block)
+        else:
+            names, p = _names(data, p, e)
+        u32 = _U32[e].unpack_from
+        size = len(data)
+        fields = []
+        for _ in range(3):
+            p += -p % 4
+            n = u32(data, p)[0]
+            p += 4
+            if n:
+                p += -(p - 4) % 8
+                if p + 8 * n > size:
+                    raise IlcValueError(f"{n} values run past the {size}-byte message")
+                fields.append(struct.unpack_from(f"{e}{n}d", data, p))
+                p += 8 * n
+            else:
+                fields.append(())
+    except (struct.error, IndexError, UnicodeDecodeError) as exc:
+        raise IlcValueError(f"not a JointState: {exc}") from exc
+    return RawJointState(int(sec) * NS + int(nsec), names, *fields)
+
+
+def _names(data: bytes, p: int, e: str) -> tuple[tuple[str, ...], int]:
+    """Decode the name sequence at ``p``; remember its bytes for the next message."""
+    u32 = _U32[e].unpack_from
+    start = p
+    count = u32(data, p)[0]
+    p += 4
+    names = []
+    for _ in range(count):
+        p += -p % 4
+        n = u32(data, p)[0]
+        if p + 4 + n > len(data):
+            raise IlcValueError(f"names run past the {len(data)}-byte message")
+        names.append(bytes(data[p + 4:p + 3 + n]).decode())
+        p += 4 + n
+    _LAST[e] = (bytes(data[start:p]), tuple(names))
+    return tuple(names), p
 
 
 def ns_time(ns: int) -> Time:
@@ -129,7 +221,7 @@ class StateGuard:
         self.speed = np.where(np.isfinite(sp) & (sp > 0), sp, np.inf)
         self.last_ns = -1
 
-    def take(self, msg: JointState, velocity: bool = True
+    def take(self, msg: JointState | RawJointState, velocity: bool = True
              ) -> tuple[int, FloatArray, FloatArray | None]:
         """``(stamp [ns], q (n,) [rad], v (n,) [rad/s] or None)`` of an admissible sample.
 
@@ -140,7 +232,7 @@ class StateGuard:
         IlcValueError
             Non-finite or implausible values, or a stamp older than the last admitted one.
         """
-        ns = stamp_ns(msg.header.stamp)
+        ns = msg.ns if isinstance(msg, RawJointState) else stamp_ns(msg.header.stamp)
         if ns < self.last_ns:
             raise IlcValueError(f"stamp {ns} ns is older than the last sample's "
                                 f"{self.last_ns} ns")

@@ -267,13 +267,14 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
         procs: list[_Proc] = []
         names = [n for n in NODES if not (mode == "hardware" and n == "sim_plant_node")]
         try:
-            if record:
+            if record and args.processes != "composed":
                 procs.append(_Proc("bag_recorder_node", [*_exe("bag_recorder_node"),
                                                          *ros_args], env,
                                    logs / "bag_recorder_node.log"))
             if args.processes == "composed":
                 cmd = [sys.executable, "-m", "ilc_ros.composed",
-                       *(["--hardware"] if mode == "hardware" else []), *ros_args]
+                       *(["--hardware"] if mode == "hardware" else []),
+                       *(["--record"] if record else []), *ros_args]
                 procs.append(_Proc("composed", cmd, env, logs / "composed.log"))
             else:
                 for n in names:

@@ -112,7 +112,8 @@ def test_report_pictures(recorded_run: Path) -> None:
 def test_killed_recorder_leaves_earlier_bags_intact(tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:
     out = tmp_path / "run"
-    res = run_and_kill(["--mode", "lockstep", "--processes", "composed", "--config", PAPER,
+    # Separate layout: in the composed one the recorder shares the graph's process.
+    res = run_and_kill(["--mode", "lockstep", "--processes", "separate", "--config", PAPER,
                         "--iterations", "5", "--duration", "3", "--out", str(out)], ros_graph,
                        out, "bag_recorder_node", (out / "bags" / "trial_0002").exists,
                        delay=1.0)  # well inside trial 2

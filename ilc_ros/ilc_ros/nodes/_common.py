@@ -25,7 +25,7 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ilc_ros import topics
-from ilc_ros.conversions import StateGuard
+from ilc_ros.conversions import StateGuard, parse_joint_state
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.config import SCHEMA, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
@@ -120,11 +120,14 @@ class IlcNode(Node):
         """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` and ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
 
-    def admit_state(self, guard: StateGuard, msg: JointState
+    def admit_state(self, guard: StateGuard, msg: JointState | bytes
                     ) -> tuple[int, FloatArray, FloatArray] | None:
-        """``(stamp [ns], q [rad], v [rad/s])`` of an admissible sample; else count it."""
+        """``(stamp [ns], q [rad], v [rad/s])`` of an admissible sample; else count it.
+
+        ``msg`` is a JointState, or its CDR from a ``raw=True`` subscription.
+        """
         try:
-            ns, q, v = guard.take(msg)
+            ns, q, v = guard.take(parse_joint_state(msg) if isinstance(msg, bytes) else msg)
         except IlcError as exc:
             self.reject(topics.JOINT_STATES, exc)
             return None

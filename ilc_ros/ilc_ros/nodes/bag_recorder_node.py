@@ -6,29 +6,37 @@ trial's ``prepare``, and closes it once the trial has ended and the ILC node's u
 (``/ilc/feedforward_next``) is in, then announces ``recorded``. Log time is the receive
 time on the experiment's clock (the latest ``/clock`` in lockstep, the wall clock
 otherwise); publish time is the message's header stamp where it has one.
+
+The recorded topics are taken in bulk every :data:`DRAIN_PERIOD`, not dispatched one
+executor callback per message: their subscriptions live on a tap node no executor
+spins, and a steady timer takes whatever has queued (2 µs a message, against about 15 µs
+for an EventsExecutor callback), in the order the middleware received it. That is what
+lets the recorder share the composed graph's one thread (measured: see README).
 """
 
 from __future__ import annotations
 
 import json
-import struct
 import time
+from operator import itemgetter
 from pathlib import Path
+from typing import Any
 
 import yaml
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, parse_event
+from ilc_ros.conversions import cdr_stamp_ns, event_msg, parse_event
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.recording.writer import TrialBagWriter
+from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 
 _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
           "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,
@@ -39,15 +47,11 @@ _STAMPED = {"sensor_msgs/msg/JointState", "rosgraph_msgs/msg/Clock",
 #: After a trial's end, wait at most this long [s] for its update and for samples still
 #: queued (the recorder may lag the graph); it closes as soon as all of them are in.
 GRACE = 10.0
+#: Period of the bulk take [s]: at a lockstep rate of 7,000 samples/s, 70 per topic, far
+#: inside the 2,000-deep history of the per-sample topics.
+DRAIN_PERIOD = 0.01
 PER_SAMPLE = (topics.JOINT_STATES, topics.COMMANDS, topics.EFFORT_ID, topics.EFFORT_FB,
               topics.EFFORT_ILC, topics.CLOCK)
-
-
-def _stamp(data: bytes) -> int:
-    """Header stamp of a CDR message [ns] (sec int32, nanosec uint32 after the 4-byte
-    encapsulation header; byte order from its second byte)."""
-    sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
-    return sec * 1_000_000_000 + nsec
 
 
 class BagRecorderNode(IlcNode):
@@ -65,7 +69,8 @@ class BagRecorderNode(IlcNode):
         self.recorded = {t: topics.TOPIC_TYPES[t] for t in topics.RECORDED_TOPICS
                          if not (t == topics.CLOCK and self.mode != "lockstep")
                          and not (t == topics.TRUE_TRAJECTORY and self.mode == "hardware")}
-        self.writer: TrialBagWriter | None = None
+        self.worker = BagWriterProcess()  # writes the bags, on the other core
+        self.writer: OffloadedBag | None = None
         self.trial = -1
         self.closing_at: float | None = None
         self.ended = self.next_seen = False
@@ -74,22 +79,45 @@ class BagRecorderNode(IlcNode):
         self.dropped = 0
         self.n_samples = 0
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        # Never added to an executor: drain() takes its messages (see the module notes).
+        self.tap = Node(f"{self.get_name()}_tap", context=self.context)
+        self.taps: list[tuple[str, Any]] = []
         for topic, ty in self.recorded.items():
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
                 EVENT_QOS if topic == topics.EVENTS else STATE_QOS)
-            self.create_subscription(_TYPES[ty], topic,
-                                     lambda data, t=topic: self.on_raw(t, data), qos, raw=True)
+            self.taps.append((topic, self.tap.create_subscription(
+                _TYPES[ty], topic, _untaken, qos, raw=True)))
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
-        self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(DRAIN_PERIOD, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
-    def now_ns(self) -> int:
-        return self.sim_now if self.mode == "lockstep" else time.time_ns()
+    def destroy_node(self) -> None:
+        self.tap.destroy_node()
+        self.worker.stop()  # a bag still open stays unfinished: the runner recovers it
+        super().destroy_node()
 
-    def on_raw(self, topic: str, data: bytes) -> None:
+    def drain(self) -> None:
+        """Take every queued recorded message and write it, in the order received."""
+        got: list[tuple[int, str, bytes]] = []
+        for topic, sub in self.taps:
+            take, ty = sub.handle.take_message, sub.msg_type
+            while (item := take(ty, True)) is not None:
+                got.append((int(item[1].get("received_timestamp") or 0), topic, item[0]))
+        if not got:
+            return
+        got.sort(key=itemgetter(0))
+        for received, topic, data in got:
+            self.on_raw(topic, data, received or time.time_ns())
+        if self.writer is not None:
+            try:
+                self.writer.flush()
+            except IlcError as exc:
+                self._fail(f"trial {self.trial}: {exc}")
+
+    def on_raw(self, topic: str, data: bytes, received_ns: int) -> None:
         if topic == topics.CLOCK:
-            self.sim_now = _stamp(data)
-        log = self.now_ns()
-        pub = _stamp(data) if self.recorded[topic] in _STAMPED else log
+            self.sim_now = cdr_stamp_ns(data)
+        log = self.sim_now if self.mode == "lockstep" else received_ns
+        pub = cdr_stamp_ns(data) if self.recorded[topic] in _STAMPED else log
         if topic in topics.LATCHED_TOPICS:
             self.latest[topic] = (data, log, pub)
         if self.writer is not None:
@@ -101,6 +129,7 @@ class BagRecorderNode(IlcNode):
             self.dropped += 1
 
     def on_event(self, msg: String) -> None:
+        self.drain()  # what came before this event belongs to the bag open now
         ev = parse_event(msg)
         kind, k = ev["event"], int(ev["trial"])
         if kind == "prepare" and ev.get("homing"):
@@ -130,11 +159,11 @@ class BagRecorderNode(IlcNode):
         self.trial, self.ended, self.closing_at, self.next_seen = k, False, None, False
         latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
         try:
-            self.writer = TrialBagWriter(self.bags / f"trial_{k:04d}", self.recorded,
-                                         self.config_yaml, latched=latched, trial=k)
+            self.writer = OffloadedBag(self.worker, self.bags / f"trial_{k:04d}",
+                                       self.recorded, self.config_yaml, latched=latched,
+                                       trial=k)
         except IlcError as exc:
-            self.get_logger().fatal(f"trial {k}: cannot open its bag: {exc}")
-            self.finish(1)
+            self._fail(f"trial {k}: cannot open its bag: {exc}")
             return
         # The trial's latched inputs usually arrived before its prepare event.
         for topic in (topics.REFERENCE, topics.FEEDFORWARD):
@@ -163,14 +192,28 @@ class BagRecorderNode(IlcNode):
         if self.writer is None:
             return
         w, self.writer = self.writer, None
-        w.close()
+        try:
+            w.close()
+        except IlcError as exc:
+            self._fail(f"trial {self.trial}: cannot finish its bag: {exc}")
+            return
         self.events.publish(event_msg("recorded", self.trial, path=str(w.path),
                                       counts=json.dumps(w.counts)))
 
+    def _fail(self, why: str) -> None:
+        self.writer = None
+        self.get_logger().fatal(why)
+        self.finish(1)
+
     def tick(self) -> None:
+        self.drain()
         if self.writer is not None and self.closing_at is not None and \
                 time.monotonic() >= self.closing_at:
             self.close()
+
+
+def _untaken(data: bytes) -> None:
+    """The tap's subscriptions are drained, never dispatched."""
 
 
 def main(args: list[str] | None = None) -> None:

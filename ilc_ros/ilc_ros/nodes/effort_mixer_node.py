@@ -22,7 +22,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
-from ilc_ros.conversions import JointMap, JointStateWriter, event_msg, parse_event, stamp_ns
+from ilc_ros.conversions import (
+    JointMap,
+    JointStateWriter,
+    event_msg,
+    parse_event,
+    parse_joint_state,
+)
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
 from ilc_ros.core.errors import IlcError
@@ -67,11 +73,13 @@ class EffortMixerNode(IlcNode):
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         for k, topic in enumerate(SOURCES):
-            self.create_subscription(JointState, topic,
-                                     lambda m, k=k: self.on_contribution(k, m), STATE_QOS)
+            self.create_subscription(JointState, topic,  # raw: see parse_joint_state
+                                     lambda m, k=k: self.on_contribution(k, m), STATE_QOS,
+                                     raw=True)
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         if self.realtime:  # the state is needed only to hold the arm
-            self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+            self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
+                                     raw=True)
             self.create_timer(0.002, self.watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_event(self, msg: String) -> None:
@@ -106,8 +114,8 @@ class EffortMixerNode(IlcNode):
         elif ev["event"] == "shutdown":
             self.finish(0)
 
-    def on_state(self, msg: JointState) -> None:
-        if (state := self.admit_state(self.guard, msg)) is None:
+    def on_state(self, data: bytes) -> None:
+        if (state := self.admit_state(self.guard, data)) is None:
             return
         self.state = state
         ns = state[0]
@@ -127,10 +135,10 @@ class EffortMixerNode(IlcNode):
                             else now for k, w in enumerate(self.waiting)]
             self.watchdog()
 
-    def on_contribution(self, k: int, msg: JointState) -> None:
-        ns = stamp_ns(msg.header.stamp)
+    def on_contribution(self, k: int, data: bytes) -> None:
         try:
-            tau = self.jmap.take(msg.name, msg.effort, "effort")
+            msg = parse_joint_state(data)
+            ns, tau = msg.ns, self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
             self.reject(SOURCES[k], exc)
             return

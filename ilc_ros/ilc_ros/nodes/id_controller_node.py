@@ -33,7 +33,8 @@ class IdControllerNode(FeedforwardFollower):
         self.cfg["config_dir"] = str(Path.cwd())
         self.model = build_model(self.cfg)
         self.table: FloatArray | None = None
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
+                                 raw=True)
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
@@ -53,9 +54,9 @@ class IdControllerNode(FeedforwardFollower):
             self.table = inverse_dynamics_table(self.model, tr.ref)
         return True
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, data: bytes) -> None:
         if self.table is not None:
-            self.answer(msg, self.table)
+            self.answer(data, self.table)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -24,7 +24,7 @@ from ilc_ros.conversions import (
     feedforward_from_msg,
     feedforward_msg,
     parse_event,
-    stamp_ns,
+    parse_joint_state,
 )
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
@@ -54,8 +54,11 @@ class IlcControllerNode(FeedforwardFollower):
                                               LATCHED_QOS)
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD, self.on_feedforward,
                                  LATCHED_QOS)
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
-        self.create_subscription(JointState, topics.EFFORT_FB, self.on_feedback, STATE_QOS)
+        # raw=True: the stamp (and the feedback's efforts) read straight from the CDR.
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
+                                 raw=True)
+        self.create_subscription(JointState, topics.EFFORT_FB, self.on_feedback, STATE_QOS,
+                                 raw=True)
         self.create_timer(0.05, self._check_end, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_feedforward(self, msg: Float64MultiArray) -> None:
@@ -89,18 +92,19 @@ class IlcControllerNode(FeedforwardFollower):
         self.ending = None
         return True
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, data: bytes) -> None:
         if self.memory is not None:
-            self.answer(msg, self.memory)
+            self.answer(data, self.memory)
 
-    def on_feedback(self, msg: JointState) -> None:
+    def on_feedback(self, data: bytes) -> None:
         tr, fb = self.trial, self.fb
         if tr is None or fb is None:
             return
-        loc = tr.locate(stamp_ns(msg.header.stamp))
-        if loc is None:
-            return
         try:
+            msg = parse_joint_state(data)
+            loc = tr.locate(msg.ns)
+            if loc is None:
+                return
             i = loc[0] + (1 if loc[1] >= 0.5 else 0)  # off-grid rate: nearest grid sample
             fb[min(i, fb.shape[0] - 1)] = self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:

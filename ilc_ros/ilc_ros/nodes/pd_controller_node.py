@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, parse_event
+from ilc_ros.conversions import event_msg, parse_event, parse_joint_state
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.nodes._common import STATE_QOS, run
@@ -31,7 +31,9 @@ class PdControllerNode(TrialFollower):
         self.envelope = build_envelope(self.cfg, model)
         self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
         self.homing = False
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS)
+        # raw=True: parse_joint_state reads the CDR in a third of rclpy's time.
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
+                                 raw=True)
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
@@ -45,7 +47,7 @@ class PdControllerNode(TrialFollower):
         self.pd.reset(tr.ref.qd[0])
         return True
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, data: bytes) -> None:
         tr = self.trial
         if tr is None:
             return
@@ -53,7 +55,8 @@ class PdControllerNode(TrialFollower):
         # before the trial used to make it merely ignored, so under load PD counted only
         # 80 % of the fuzzer's messages).
         try:
-            ns, q, v = self.guard.take(msg, velocity=self.pd.velocity == "measured")
+            ns, q, v = self.guard.take(parse_joint_state(data),
+                                       velocity=self.pd.velocity == "measured")
         except IlcError as exc:
             self.reject(topics.JOINT_STATES, exc)
             return

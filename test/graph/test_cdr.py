@@ -1,0 +1,87 @@
+"""parse_joint_state and cdr_stamp_ns against rclpy's own (de)serialisation."""
+
+from __future__ import annotations
+
+import random
+
+import numpy as np
+import pytest
+from ilc_ros.conversions import (
+    JointMap,
+    StateGuard,
+    cdr_stamp_ns,
+    parse_joint_state,
+)
+from ilc_ros.core.errors import IlcValueError
+from rclpy.serialization import serialize_message
+from sensor_msgs.msg import JointState
+
+
+def _random_state(rng: random.Random) -> JointState:
+    m = JointState()
+    m.header.stamp.sec = rng.randint(-2**31, 2**31 - 1)
+    m.header.stamp.nanosec = rng.randint(0, 999_999_999)
+    m.header.frame_id = "f" * rng.randint(0, 9)  # shifts every later alignment
+    k = rng.randint(0, 6)
+    m.name = [("é" if rng.random() < 0.2 else "j") * rng.randint(0, 7) + str(i)
+              for i in range(k)]
+    for field in ("position", "velocity", "effort"):
+        n = rng.choice([0, k, rng.randint(0, 5)])
+        setattr(m, field, [rng.uniform(-1e3, 1e3) for _ in range(n)])
+    return m
+
+
+def test_parse_equals_the_message_it_was_serialised_from() -> None:
+    rng = random.Random(7)
+    for _ in range(2000):
+        m = _random_state(rng)
+        data = serialize_message(m)
+        for _ in range(2):  # the second parse reuses the decoded name block
+            r = parse_joint_state(data)
+            assert r.ns == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+            assert cdr_stamp_ns(data) == r.ns
+            assert list(r.name) == list(m.name)
+            for field in ("position", "velocity", "effort"):
+                assert list(getattr(r, field)) == list(getattr(m, field)), field
+
+
+def test_a_changed_name_block_is_decoded_again() -> None:
+    a, b = JointState(), JointState()
+    a.name, b.name = ["joint1", "joint2"], ["joint1", "jointX"]
+    assert parse_joint_state(serialize_message(a)).name == ("joint1", "joint2")
+    assert parse_joint_state(serialize_message(b)).name == ("joint1", "jointX")
+
+
+@pytest.mark.parametrize("cut", [3, 11, 20, 30, 50, 58])
+def test_truncated_bytes_are_a_named_error(cut: int) -> None:
+    # The content ends at byte 60 (rclpy's buffer may carry a few junk bytes past it).
+    m = JointState()
+    m.name, m.position = ["joint1"], [0.5]
+    data = serialize_message(m)
+    with pytest.raises(IlcValueError):
+        parse_joint_state(data[:cut])
+
+
+def test_absurd_lengths_are_a_named_error() -> None:
+    with pytest.raises(IlcValueError):
+        parse_joint_state(b"\x00\x01\x00\x00" + b"\xff" * 40)
+
+
+def test_guard_treats_parsed_and_rclpy_messages_alike() -> None:
+    m = JointState()
+    m.header.stamp.sec = 3
+    m.name = ["b", "a"]
+    m.position, m.velocity = [0.2, 0.1], [0.0, 1.0]
+    lim = np.array([2.0, 2.0])
+    g1 = StateGuard(["a", "b"], -lim, lim, lim * 10)
+    g2 = StateGuard(["a", "b"], -lim, lim, lim * 10)
+    ns1, q1, v1 = g1.take(m)
+    ns2, q2, v2 = g2.take(parse_joint_state(serialize_message(m)))
+    assert ns1 == ns2 == 3 * 10**9
+    np.testing.assert_array_equal(q1, [0.1, 0.2])
+    np.testing.assert_array_equal(q1, q2)
+    np.testing.assert_array_equal(v1, v2)
+    m.position = [float("nan"), 0.0]
+    with pytest.raises(IlcValueError):
+        g2.take(parse_joint_state(serialize_message(m)))
+    assert JointMap(["a"]).take(("a",), (1.5,), "effort").tolist() == [1.5]
