@@ -10,11 +10,13 @@ from ilc_ros.conversions import (
     JointMap,
     StateGuard,
     cdr_stamp_ns,
+    parse_float64_array,
     parse_joint_state,
 )
 from ilc_ros.core.errors import IlcValueError
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 
 def _random_state(rng: random.Random) -> JointState:
@@ -85,3 +87,19 @@ def test_guard_treats_parsed_and_rclpy_messages_alike() -> None:
     with pytest.raises(IlcValueError):
         g2.take(parse_joint_state(serialize_message(m)))
     assert JointMap(["a"]).take(("a",), (1.5,), "effort").tolist() == [1.5]
+
+
+def test_float64_array_parse_equals_rclpy() -> None:
+    rng = random.Random(3)
+    for _ in range(2000):
+        m = Float64MultiArray()
+        m.layout.dim = [MultiArrayDimension(label="l" * rng.randint(0, 6),
+                                            size=rng.randint(0, 9), stride=rng.randint(0, 99))
+                        for _ in range(rng.randint(0, 3))]  # shifts the data's alignment
+        m.layout.data_offset = rng.randint(0, 5)
+        m.data = [rng.uniform(-1e6, 1e6) for _ in range(rng.randint(0, 7))]
+        assert list(parse_float64_array(serialize_message(m))) == list(m.data)
+    with pytest.raises(IlcValueError):
+        parse_float64_array(b"\x00\x01\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x09")
+    with pytest.raises(IlcValueError):
+        parse_float64_array(b"\x00\x01")

@@ -176,7 +176,11 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
             if rem > 1e-4:
-                ex.spin_once(timeout_sec=min(rem - 5e-5, 0.05))
+                # Every event until shortly before the deadline, dispatched inside the C++
+                # loop: spin_once returned to this Python loop after each of the ~10
+                # callbacks of a sample. A fresh future each time: this executor keeps a
+                # done-callback on the future per call.
+                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - 5e-5, 0.05))
                 continue
             while time.perf_counter() < due:
                 pass

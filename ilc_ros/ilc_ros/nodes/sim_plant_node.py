@@ -34,9 +34,11 @@ from ilc_ros import topics
 from ilc_ros.conversions import (
     NS,
     JointStateWriter,
+    cdr_stamp_ns,
     event_msg,
     feedforward_msg,
     parse_event,
+    parse_float64_array,
     reference_table,
     stamp_ns,
 )
@@ -80,13 +82,16 @@ class SimPlantNode(IlcNode):
                                               LATCHED_QOS)
         self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
-        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS)
+        # raw=True on the per-sample topics: read from the CDR (see parse_joint_state)
+        self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS,
+                                 raw=True)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
                                  LATCHED_QOS)
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
         if self.mode == "realtime":  # stamped commands, to time each sample's answer
-            self.create_subscription(JointState, topics.EFFORT_TOTAL, self.on_total, STATE_QOS)
+            self.create_subscription(JointState, topics.EFFORT_TOTAL, self.on_total, STATE_QOS,
+                                     raw=True)
         self.create_timer(0.2, self.check_timeout, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_reference(self, msg: JointTrajectory) -> None:
@@ -150,13 +155,11 @@ class SimPlantNode(IlcNode):
         else:
             self.pub_wall.append(time.perf_counter())
 
-    def on_command(self, msg: Float64MultiArray) -> None:
+    def on_command(self, data: bytes) -> None:
         # Non-finite, wrong-length and absurd (beyond 10x the effort limit: no mixer sends
         # that) commands are rejected; anything else is saturated by the actuator model.
         try:
-            tau = as_vector(np.frombuffer(msg.data, dtype=np.float64)
-                            if not isinstance(msg.data, list) else msg.data,
-                            len(self.joints), "command")
+            tau = as_vector(parse_float64_array(data), len(self.joints), "command")
             if np.any(np.abs(tau) > self.absurd):
                 raise IlcValueError(f"command {tau} N·m beyond 10x the effort limit")
         except IlcError as exc:
@@ -170,9 +173,12 @@ class SimPlantNode(IlcNode):
         self.waiting_since = None
         self.step(tau)
 
-    def on_total(self, msg: JointState) -> None:
+    def on_total(self, data: bytes) -> None:
         if self.mode != "lockstep" and self.i >= 0:
-            self.answered[stamp_ns(msg.header.stamp)] = time.perf_counter()
+            try:
+                self.answered[cdr_stamp_ns(data)] = time.perf_counter()
+            except IlcError:
+                pass  # (the mixer's own topic: a stampless message is not an answer)
 
     def step(self, tau: FloatArray) -> None:
         try:
