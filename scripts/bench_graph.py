@@ -11,13 +11,14 @@ Prints, from one run on this machine:
 * the size of one trial's bag.
 
 Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
-[--realtime-iterations 3] [--skip-realtime] [--skip-separate]``
+[--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]``
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -73,6 +74,8 @@ def main() -> int:
     ap.add_argument("--realtime-iterations", type=int, default=3)
     ap.add_argument("--skip-realtime", action="store_true")
     ap.add_argument("--skip-separate", action="store_true")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="lockstep runs per layout and recording setting (medians printed)")
     a = ap.parse_args()
     d = a.duration
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
@@ -82,33 +85,48 @@ def main() -> int:
     print(f"offline                       RTF {rtf(off, d):6.2f}", flush=True)
     layouts = ["composed"] + ([] if a.skip_separate else ["separate"])
     records = [False] + ([True] if recorder_installed() else [])
-    lock: dict[tuple[str, bool], float] = {}
+    lock: dict[tuple[str, bool], list[float]] = {}
     for layout in layouts:
-        for rec in records:
-            out = tmp / f"lockstep-{layout}-{'rec' if rec else 'norec'}"
-            doc = run("lockstep", out, a.config, d, a.iterations, layout, rec)
-            lock[(layout, rec)] = rtf(doc, d)
-            size = f"  bag {bag_size(out):.1f} MB/trial" if rec else ""
-            print(f"lockstep {layout:<9} {'recording' if rec else 'no record':<10} "
-                  f"RTF {lock[(layout, rec)]:6.2f}  ({lock[(layout, rec)] / rtf(off, d):.2f}"
-                  f" of offline){size}", flush=True)
+        # With and without recording in turn, --repeat times: this machine's speed drifts
+        # by 10-20 % over minutes, more than the cost being measured.
+        for rep in range(a.repeat):
+            for rec in records:
+                out = tmp / f"lockstep-{layout}-{'rec' if rec else 'norec'}-{rep}"
+                doc = run("lockstep", out, a.config, d, a.iterations, layout, rec)
+                got = lock.setdefault((layout, rec), [])
+                got.append(rtf(doc, d))
+                size = f"  bag {bag_size(out):.1f} MB/trial" if rec else ""
+                print(f"lockstep {layout:<9} {'recording' if rec else 'no record':<10} "
+                      f"RTF {got[-1]:6.2f}  ({got[-1] / rtf(off, d):.2f} of offline){size}",
+                      flush=True)
     for layout in layouts:
         if (layout, True) in lock:
-            cost = 1 - lock[(layout, True)] / lock[(layout, False)]
-            print(f"recording cost, {layout:<9}   {100 * cost:5.1f} % of the lockstep RTF")
+            with_rec = statistics.median(lock[(layout, True)])
+            without = statistics.median(lock[(layout, False)])
+            print(f"lockstep {layout:<9} median of {a.repeat}: RTF {without:.2f} without "
+                  f"recording, {with_rec:.2f} with; recording costs "
+                  f"{100 * (1 - with_rec / without):.1f} % of the lockstep RTF", flush=True)
     if not a.skip_realtime:
         lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
         ref = [t["rmse"] for t in lock_doc["trials"]]
         for layout in layouts:
             doc = run("realtime", tmp / f"realtime-{layout}", a.config, d,
                       a.realtime_iterations, layout)
-            for t, r in zip(doc["trials"], ref, strict=True):
-                dev = max(abs(x - y) / y for x, y in zip(t["rmse"], r, strict=True))
-                print(f"realtime {layout:<9} trial {t['index']}: on time "
-                      f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
-                      f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  latency "
-                      f"p50 {t['latency_p50_ms']:.3f} p99 {t['latency_p99_ms']:.3f} ms  "
-                      f"RMSE vs lockstep max {100 * dev:.1f} %", flush=True)
+            learned = 0  # updates so far: an aborted trial repeats the memory it played
+            for t in doc["trials"]:
+                figures = (f"realtime {layout:<9} trial {t['index']}: on time "
+                           f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
+                           f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  "
+                           f"latency p50 {t['latency_p50_ms']:.3f} p99 "
+                           f"{t['latency_p99_ms']:.3f} ms")
+                if t["status"] == "aborted":
+                    print(f"{figures}  ABORTED after {t.get('samples')} samples: "
+                          f"{t.get('abort_reason')}", flush=True)
+                    continue
+                dev = max(abs(x - y) / y for x, y in zip(t["rmse"], ref[learned], strict=True))
+                learned += 1
+                print(f"{figures}  RMSE vs lockstep trial {learned - 1} max {100 * dev:.1f} %",
+                      flush=True)
     return 0
 
 

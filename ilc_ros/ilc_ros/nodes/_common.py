@@ -37,6 +37,10 @@ __all__ = [
 
 MODES = ("lockstep", "realtime", "hardware")
 
+#: Paced loops (the real-time plant) stop sleeping this long [s] before a deadline and
+#: poll for events instead (see spin_nodes).
+POLL_GUARD = 5e-4
+
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
 #: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS). A reliable
 #: KEEP_LAST writer drops what a slow reader has not acknowledged once its history is
@@ -152,9 +156,10 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
 
     ``EventsExecutor.spin()`` is broken in this rclpy wheel (it busy-loops and dispatches
     nothing). Without paced nodes this loop calls ``spin_until_future_complete`` on a
-    future that never completes, in 0.1 s slices; with one (the real-time plant) it
-    calls ``spin_once`` with a timeout up to the next deadline and busy-waits the last
-    50 µs, which is how the plant keeps a 1 kHz period.
+    future that never completes, in 0.1 s slices; with one (the real-time plant) it does
+    the same up to :data:`POLL_GUARD` before the next deadline, then polls with
+    ``spin_once(0)`` and busy-waits the last 50 µs, which is how the plant keeps a 1 kHz
+    period.
 
     Returns
     -------
@@ -175,16 +180,20 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
-            if rem > 1e-4:
-                # Every event until shortly before the deadline, dispatched inside the C++
-                # loop: spin_once returned to this Python loop after each of the ~10
-                # callbacks of a sample. A fresh future each time: this executor keeps a
-                # done-callback on the future per call.
-                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - 5e-5, 0.05))
-                continue
-            while time.perf_counter() < due:
-                pass
-            node.on_deadline()
+            if rem > POLL_GUARD:
+                # Every event until the guard, dispatched inside the C++ loop (spin_once
+                # per callback cost a Python round trip each, ~10 a sample: 86-94 % of
+                # commands in time against 98-99.8 %). A fresh future each time: this
+                # executor keeps a done-callback on the future per call.
+                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - POLL_GUARD, 0.05))
+            elif rem > 5e-5:
+                # The guard: poll without sleeping. A wake-up from a sleep overshoots by
+                # 0.1-0.3 ms here (p99 period jitter 0.4-0.9 ms; 0.15-0.3 ms polling).
+                ex.spin_once(timeout_sec=0.0)
+            else:
+                while time.perf_counter() < due:
+                    pass
+                node.on_deadline()
     finally:
         for n in nodes:
             ex.remove_node(n)
