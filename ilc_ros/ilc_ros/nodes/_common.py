@@ -37,8 +37,8 @@ __all__ = [
 
 MODES = ("lockstep", "realtime", "hardware")
 
-#: Paced loops (the real-time plant) stop sleeping this long [s] before a deadline and
-#: poll for events instead (see spin_nodes).
+#: Paced loops (the real-time plant) sharing a process with other nodes stop sleeping
+#: this long [s] before a deadline and poll for events instead (see spin_nodes).
 POLL_GUARD = 5e-4
 
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
@@ -170,6 +170,10 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     for n in nodes:
         ex.add_node(n)
     never = Future()
+    # Polling pays where the whole graph shares this thread (composed); a lone plant
+    # process polling half of each period starved the others on 2 cores (separate
+    # layout: 35 % of commands in time against 50-90 % without).
+    guard = POLL_GUARD if len(nodes) > 1 else 5e-5
     try:
         while rclpy.ok() and any(n.exit_code is None for n in nodes):
             deadlines = [(d, n) for n in nodes if (d := n.next_deadline()) is not None]
@@ -180,12 +184,12 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
-            if rem > POLL_GUARD:
+            if rem > guard:
                 # Every event until the guard, dispatched inside the C++ loop (spin_once
                 # per callback cost a Python round trip each, ~10 a sample: 86-94 % of
                 # commands in time against 98-99.8 %). A fresh future each time: this
                 # executor keeps a done-callback on the future per call.
-                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - POLL_GUARD, 0.05))
+                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - guard, 0.05))
             elif rem > 5e-5:
                 # The guard: poll without sleeping. A wake-up from a sleep overshoots by
                 # 0.1-0.3 ms here (p99 period jitter 0.4-0.9 ms; 0.15-0.3 ms polling).
