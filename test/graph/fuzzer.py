@@ -15,12 +15,12 @@ import argparse
 import json
 import math
 import os
-import resource
 import time
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
+from ilc_ros.nodes._common import realtime_priority
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -128,12 +128,11 @@ def main() -> None:
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="SCHED_FIFO priority: the graph's own in real time (see main)")
     a = ap.parse_args()
-    if a.rt_priority > 0:
-        # A normal-priority DDS peer of SCHED_FIFO nodes on 2 cores livelocked the graph
-        # once (two nodes at 100 % CPU, nothing logged, fuzzers starved): share the
-        # nodes' priority, so a waiter that yields lets this process run.
-        resource.setrlimit(resource.RLIMIT_RTTIME, (5_000_000, 10_000_000))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(a.rt_priority))
+    # A normal-priority DDS peer of SCHED_FIFO nodes on 2 cores livelocked the graph once
+    # (two nodes at 100 % CPU, nothing logged, fuzzers starved): share the nodes'
+    # priority, the way a node applies it, so a waiter that yields lets this process run.
+    os.environ["ILC_RT_PRIORITY"] = str(a.rt_priority)
+    realtime_priority()
     rclpy.init()
     node = Fuzzer()
     ex = SingleThreadedExecutor()

@@ -40,6 +40,8 @@ MODES = ("lockstep", "realtime", "hardware")
 #: Paced loops (the real-time plant) sharing a process with other nodes stop sleeping
 #: this long [s] before a deadline and poll for events instead (see spin_nodes).
 POLL_GUARD = 5e-4
+#: The last stretch [s] before a deadline is busy-waited, not polled.
+BUSY_WAIT = 5e-5
 
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
 #: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS). A reliable
@@ -124,18 +126,19 @@ class IlcNode(Node):
         """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` and ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
 
-    def admit_state(self, guard: StateGuard, msg: JointState | bytes
-                    ) -> tuple[int, FloatArray, FloatArray] | None:
+    def admit_state(self, guard: StateGuard, msg: JointState | bytes, velocity: bool = True
+                    ) -> tuple[int, FloatArray, FloatArray | None] | None:
         """``(stamp [ns], q [rad], v [rad/s])`` of an admissible sample; else count it.
 
-        ``msg`` is a JointState, or its CDR from a ``raw=True`` subscription.
+        ``msg`` is a JointState, or its CDR from a ``raw=True`` subscription; ``v`` is
+        None only when ``velocity`` is False (see :meth:`StateGuard.take`).
         """
         try:
-            ns, q, v = guard.take(parse_joint_state(msg) if isinstance(msg, bytes) else msg)
+            ns, q, v = guard.take(parse_joint_state(msg) if isinstance(msg, bytes) else msg,
+                                  velocity=velocity)
         except IlcError as exc:
             self.reject(topics.JOINT_STATES, exc)
             return None
-        assert v is not None  # asked for
         return ns, q, v
 
     def next_deadline(self) -> float | None:
@@ -169,28 +172,27 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     ex = EventsExecutor()
     for n in nodes:
         ex.add_node(n)
-    never = Future()
     # Polling pays where the whole graph shares this thread (composed); a lone plant
     # process polling half of each period starved the others on 2 cores (separate
     # layout: 35 % of commands in time against 50-90 % without).
-    guard = POLL_GUARD if len(nodes) > 1 else 5e-5
+    guard = POLL_GUARD if len(nodes) > 1 else BUSY_WAIT
     try:
         while rclpy.ok() and any(n.exit_code is None for n in nodes):
             deadlines = [(d, n) for n in nodes if (d := n.next_deadline()) is not None]
             if not deadlines:
                 # Dispatches every event for 0.1 s inside the C++ loop: no per-callback
-                # Python loop overhead (measured ~20 % of a lockstep step).
-                ex.spin_until_future_complete(never, timeout_sec=0.1)
+                # Python loop overhead (measured ~20 % of a lockstep step). A fresh future
+                # each time: this executor keeps a done-callback on the future per call.
+                ex.spin_until_future_complete(Future(), timeout_sec=0.1)
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
             if rem > guard:
                 # Every event until the guard, dispatched inside the C++ loop (spin_once
                 # per callback cost a Python round trip each, ~10 a sample: 86-94 % of
-                # commands in time against 98-99.8 %). A fresh future each time: this
-                # executor keeps a done-callback on the future per call.
+                # commands in time against 98-99.8 %).
                 ex.spin_until_future_complete(Future(), timeout_sec=min(rem - guard, 0.05))
-            elif rem > 5e-5:
+            elif rem > BUSY_WAIT:
                 # The guard: poll without sleeping. A wake-up from a sleep overshoots by
                 # 0.1-0.3 ms here (p99 period jitter 0.4-0.9 ms; 0.15-0.3 ms polling).
                 ex.spin_once(timeout_sec=0.0)

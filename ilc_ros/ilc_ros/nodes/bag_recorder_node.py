@@ -114,10 +114,11 @@ class BagRecorderNode(IlcNode):
                 self._fail(f"trial {self.trial}: {exc}")
 
     def on_raw(self, topic: str, data: bytes, received_ns: int) -> None:
+        stamp = cdr_stamp_ns(data) if self.recorded[topic] in _STAMPED else None
         if topic == topics.CLOCK:
-            self.sim_now = cdr_stamp_ns(data)
+            self.sim_now = stamp  # type: ignore[assignment]  # a Clock is stamped
         log = self.sim_now if self.mode == "lockstep" else received_ns
-        pub = cdr_stamp_ns(data) if self.recorded[topic] in _STAMPED else log
+        pub = log if stamp is None else stamp
         if topic in topics.LATCHED_TOPICS:
             self.latest[topic] = (data, log, pub)
         if self.writer is not None:

@@ -12,7 +12,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, parse_event, parse_joint_state
+from ilc_ros.conversions import event_msg, parse_event
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.nodes._common import STATE_QOS, run
@@ -31,7 +31,7 @@ class PdControllerNode(TrialFollower):
         self.envelope = build_envelope(self.cfg, model)
         self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
         self.homing = False
-        # raw=True: parse_joint_state reads the CDR in a third of rclpy's time.
+        # raw=True: admit_state parses the CDR in a third of rclpy's time.
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
                                  raw=True)
 
@@ -54,12 +54,10 @@ class PdControllerNode(TrialFollower):
         # Guard first: a malformed sample is counted whatever its stamp says (a stamp from
         # before the trial used to make it merely ignored, so under load PD counted only
         # 80 % of the fuzzer's messages).
-        try:
-            ns, q, v = self.guard.take(parse_joint_state(data),
-                                       velocity=self.pd.velocity == "measured")
-        except IlcError as exc:
-            self.reject(topics.JOINT_STATES, exc)
+        state = self.admit_state(self.guard, data, velocity=self.pd.velocity == "measured")
+        if state is None:
             return
+        ns, q, v = state
         loc = tr.locate(ns)
         if loc is None or self.tripped == tr.start_ns:
             return  # outside the trial, or aborted (the mixer holds the arm)
