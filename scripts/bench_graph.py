@@ -8,7 +8,14 @@ Prints, from one run on this machine:
   with and without recording (when the recorder is installed);
 * real-time mode: the share of samples whose command arrived within one period (1 ms)
   of the state that caused it, and the p99 period jitter, for both layouts;
-* the size of one trial's bag.
+* the size of one trial's bag;
+* what this machine allows a real-time loop at all: a bare SCHED_FIFO 1 kHz loop that
+  does nothing, alone for one trial's length (``--baseline``), with the same skip rule
+  and jitter figure as the plant.
+
+The real-time figures count every sample of a trial: a sample the plant skipped (its
+tick came more than a period late, after a stall) is a sample without its command in
+time. The jitter is that of the periods between the samples published.
 
 Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
 [--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]``
@@ -65,6 +72,39 @@ def recorder_installed() -> bool:
     return (Path(sys.executable).parent / "bag_recorder_node").exists()
 
 
+def baseline(duration: float, priority: int = 20) -> dict:
+    """A bare 1 kHz loop under SCHED_FIFO ``priority`` for ``duration`` [s], in this process.
+
+    It sleeps to each tick and does nothing else; a tick more than a period late skips the
+    ticks it missed, as the plant does. Returns on-time fraction, skipped ticks, p99 and
+    max period jitter [ms], and how the loop was scheduled.
+    """
+    import os
+
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+        sched = f"SCHED_FIFO {priority}"
+    except (OSError, AttributeError) as exc:
+        sched = f"normal scheduling ({exc})"
+    period, n = 1e-3, round(duration * 1e3)
+    due, walls, skipped, i = time.perf_counter() + period, [], 0, 0
+    while i < n:
+        while (rem := due - time.perf_counter()) > 0:
+            time.sleep(rem if rem > 5e-4 else 0)  # the plant's last stretch is polled too
+        now = time.perf_counter()
+        missed = min(int((now - due) / period), n - 1 - i)
+        skipped += missed
+        i += missed + 1
+        walls.append(now)
+        due += (missed + 1) * period
+    import numpy as np
+
+    jitter = np.abs(np.diff(walls) - period) * 1e3
+    return {"on_time": 1 - skipped / n, "skipped": skipped,
+            "jitter_p99_ms": float(np.percentile(jitter, 99)),
+            "jitter_max_ms": float(jitter.max()), "sched": sched}
+
+
 def main() -> int:
     """Run the benchmark and print its figures."""
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -76,7 +116,12 @@ def main() -> int:
     ap.add_argument("--skip-separate", action="store_true")
     ap.add_argument("--repeat", type=int, default=3,
                     help="lockstep runs per layout and recording setting (medians printed)")
+    ap.add_argument("--baseline", action="store_true",
+                    help="only the bare 1 kHz loop, one trial long (JSON on stdout)")
     a = ap.parse_args()
+    if a.baseline:
+        print(json.dumps(baseline(a.duration)))
+        return 0
     d = a.duration
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
     print(f"bench_graph: {a.config.name}, {d:g} s trials, results under {tmp}", flush=True)
@@ -107,6 +152,13 @@ def main() -> int:
                   f"recording, {with_rec:.2f} with; recording costs "
                   f"{100 * (1 - with_rec / without):.1f} % of the lockstep RTF", flush=True)
     if not a.skip_realtime:
+        for _ in range(2):  # in a child: its scheduling must not leak into this process
+            res = subprocess.run([sys.executable, __file__, "--baseline", "--duration", str(d)],
+                                 capture_output=True, text=True, check=True)
+            b = json.loads(res.stdout)
+            print(f"bare 1 kHz loop ({b['sched']}, {d:g} s, nothing else running): on time "
+                  f"{100 * b['on_time']:6.2f} % ({b['skipped']} ticks skipped)  jitter p99 "
+                  f"{b['jitter_p99_ms']:.3f} ms (max {b['jitter_max_ms']:.2f})", flush=True)
         lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
         ref = [t["rmse"] for t in lock_doc["trials"]]
         for layout in layouts:
@@ -118,7 +170,8 @@ def main() -> int:
                            f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
                            f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  "
                            f"latency p50 {t['latency_p50_ms']:.3f} p99 "
-                           f"{t['latency_p99_ms']:.3f} ms")
+                           f"{t['latency_p99_ms']:.3f} ms  skipped {t['skipped_samples']} "
+                           f"in {t['stalls']} stalls")
                 if t["status"] == "aborted":
                     print(f"{figures}  ABORTED after {t.get('samples')} samples: "
                           f"{t.get('abort_reason')}", flush=True)

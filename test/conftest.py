@@ -68,12 +68,14 @@ def run_runner(args: list[str], env: dict[str, str] | None = None,
 
 def run_and_kill(args: list[str], env: dict[str, str], out: Path, victim: str,
                  started: Callable[[], bool], delay: float = 0.0,
-                 timeout: float = 120) -> subprocess.CompletedProcess[str]:
+                 timeout: float = 120, stall: float = 0.0) -> subprocess.CompletedProcess[str]:
     """Run the runner with ``args``; SIGKILL every process of ``victim`` in the run.
 
     The kill comes once ``started()`` holds (polled for up to ``timeout`` s) and then
-    ``delay`` s more. Returns the runner's result with its output captured; the test
-    fails if the victim never ran.
+    ``delay`` s more. With ``stall`` > 0 the victim is stopped (SIGSTOP) for ``stall`` s
+    and continued instead: a stall of the whole process, as a machine gives now and then.
+    Returns the runner's result with its output captured; the test fails if the victim
+    never ran.
     """
     proc = subprocess.Popen([PYTHON, str(RUNNER), *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=env, cwd=ROOT)
@@ -86,7 +88,11 @@ def run_and_kill(args: list[str], env: dict[str, str], out: Path, victim: str,
                 if victim in cmd and "run_experiment" not in cmd]
         assert pids, f"{victim} never ran"
         for pid in pids:
-            os.kill(pid, signal.SIGKILL)
+            os.kill(pid, signal.SIGSTOP if stall > 0 else signal.SIGKILL)
+        if stall > 0:
+            time.sleep(stall)
+            for pid in pids:
+                os.kill(pid, signal.SIGCONT)
         stdout, stderr = proc.communicate(timeout=timeout)
     finally:
         if proc.poll() is None:

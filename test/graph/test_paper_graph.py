@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_runner
+from conftest import ROOT, run_and_kill, run_runner
 from ilc_ros.core.config import load_config
 from ilc_ros.core.metrics import PAPER_TABLE2
 from ilc_ros.offline import run_offline
@@ -55,3 +56,33 @@ def test_realtime_mode_runs_and_reports_its_timing(tmp_path: Path,
         assert 0 < t["on_time_fraction"] <= 1
         assert np.all(np.asarray(t["rmse"]) < 0.2), t["rmse"]  # tracked, not run away
     assert "on-time" in res.stdout
+
+
+def test_realtime_stall_skips_the_missed_samples_and_learns_on(
+        tmp_path: Path, ros_graph: dict[str, str]) -> None:
+    # The whole composed graph stopped for 0.15 s in the middle of trial 1: the plant
+    # integrates the periods it missed under the held command and publishes only the
+    # current sample, the controllers answer the sample they did not see coming (no
+    # watchdog fault, no hold), every sample is still scored, and the learning fills the
+    # skipped samples' feedback.
+    out = tmp_path / "run"
+    res = run_and_kill(["--mode", "realtime", "--processes", "composed", "--config",
+                        str(PAPER), "--iterations", "2", "--duration", "3", "--out", str(out),
+                        "--no-record", "--no-report"], ros_graph, out, "ilc_ros.composed",
+                       (out / "memory" / "trial_0001.npy").exists, delay=1.5, stall=0.15)
+    assert res.returncode == 0, res.stdout + res.stderr
+    trials = json.loads((out / "summary.json").read_text())["trials"]
+    assert len(trials) == 3 and all(t["status"] != "aborted" for t in trials), trials
+    stalled = max(trials, key=lambda t: t["skipped_samples"])
+    assert stalled["index"] == 1, trials
+    assert stalled["samples"] == 3000
+    longest = stalled["longest_stalls"][0]
+    assert 100 <= longest[1] <= 3000 - longest[0], longest  # about 150 samples skipped
+    # every sample counts: the skipped ones are late
+    assert stalled["on_time_fraction"] <= 1 - stalled["skipped_samples"] / 3000
+    for t in trials:
+        assert np.all(np.asarray(t["rmse"]) < 0.2), t["rmse"]  # tracked through it
+    log = (out / "logs" / "composed.log").read_text()
+    assert "holding the arm" not in log
+    filled = re.search(r"trial 1: (\d+) feedback samples interpolated", log)
+    assert filled is not None and int(filled.group(1)) >= longest[1], log[-2000:]

@@ -19,7 +19,27 @@ def test_pacer_answers_the_next_sample_once() -> None:
     assert p.targets(tr, 1010) == []  # a repeat asks for nothing
     assert p.targets(tr, 1000) == [1000, 1010]  # a resent sample 0 is answered again
     assert p.targets(tr, 1005) == []  # backwards
+    assert p.targets(tr, 1020) == [1030]
+    assert p.targets(tr, 1030) == [1040]
     assert p.targets(tr, 1040) == []  # the last sample has no next one
+
+
+def test_pacer_answers_a_sample_skipped_to_and_the_next() -> None:
+    tr, p = _clock(n=8), FeedforwardPacer(ahead=True)
+    assert p.targets(tr, 1000) == [1010]
+    assert p.targets(tr, 1010) == [1020]
+    assert p.targets(tr, 1040) == [1040, 1050]  # 1020 and 1030 skipped: 1040 unanswered
+    assert p.targets(tr, 1050) == [1060]  # back to one ahead
+    assert p.targets(tr, 1070) == [1070]  # skipped to the last sample: no next one
+
+
+def test_pacer_a_new_trial_is_no_skip() -> None:
+    p = FeedforwardPacer(ahead=True)
+    first, second = _clock(start=1000), _clock(start=5000)
+    p.started()
+    assert p.targets(first, 1000) == [1010]
+    p.started()
+    assert p.targets(second, 5000) == [5010]  # sample 0 went out at 'start' already
 
 
 def test_pacer_on_hardware_answers_each_new_stamp() -> None:

@@ -75,8 +75,10 @@ class FeedforwardPacer:
     answers the *next* sample as soon as one arrives: only PD and the mixer then stand
     between a sample and its command. Sample 0 is answered at ``start``, and again only
     when the plant resends it (its first answer went out before the mixer had matched).
-    A stamp not newer than the last one seen (a repeat, a stamp going backwards, a
-    malformed message's) asks for nothing: a bad stream cannot make it publish more.
+    A sample further ahead than the one answered (the real-time plant skips the samples
+    a stall made it miss) is answered itself as well. A stamp not newer than the last
+    one seen (a repeat, a stamp going backwards, a malformed message's) asks for
+    nothing: a bad stream cannot make it publish more than two answers a message.
 
     Parameters
     ----------
@@ -105,6 +107,9 @@ class FeedforwardPacer:
                 out.append(ns)
         if ns <= self.last_ns and not resent:
             return out
+        if self.ahead and tr.start_ns <= self.last_ns and ns > self.last_ns + tr.period_ns \
+                and tr.locate(ns) is not None:
+            out.append(ns)  # skipped to: nobody answered it ahead
         self.last_ns = max(self.last_ns, ns)
         t = ns + (tr.period_ns if self.ahead else 0)
         if tr.locate(t) is not None:

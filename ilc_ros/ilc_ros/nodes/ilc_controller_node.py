@@ -116,7 +116,10 @@ class IlcControllerNode(FeedforwardFollower):
         if self.ending is None or self.fb is None or self.memory is None:
             return
         trial, since = self.ending
-        complete = not np.isnan(self.fb).any()
+        # The last sample's feedback is in: PD answers in stamp order on a reliable topic,
+        # so nothing older is still on its way; a real-time trial's gaps are samples the
+        # plant skipped, which no wait would bring.
+        complete = not np.isnan(self.fb[-1]).any()
         waited = time.monotonic() - since
         if not complete and waited < STRAGGLER_WAIT:
             return

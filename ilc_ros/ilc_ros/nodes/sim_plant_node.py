@@ -7,7 +7,10 @@ lockstep
 realtime
     A 1 kHz wall-clock loop: each tick integrates the last period with the latest
     command (zero-order hold) and publishes the next sample; it measures how many
-    commands arrived in time and the period jitter.
+    commands arrived in time and the period jitter. A tick late by whole periods (a
+    stall of the process or the machine) integrates the periods it missed under the held
+    command and publishes only the current sample: the arm moved on meanwhile, and the
+    missed samples count as late.
 
 The reset service ``/sim_plant/reset`` (std_srvs/Trigger) puts the arm at the trial's
 q_d(0), q̇_d(0) (assumption A2). At a trial's end ``/sim/true_trajectory`` carries the true
@@ -72,8 +75,10 @@ class SimPlantNode(IlcNode):
         self.deadline: float | None = None
         self.absurd = 10.0 * np.asarray(self.cfg["robot"]["effort_limit"], dtype=np.float64)
         self.pub_wall: list[float] = []
+        self.pub_ns: list[int] = []
         self.answered: dict[int, float] = {}
-        self.on_time = 0
+        self.on_time = self.checked = 0
+        self.skips: list[tuple[int, int]] = []  # (sample, samples skipped) per stall
         self.true_q = np.zeros((0, len(self.joints)))
         self.js_out = JointStateWriter(self.joints)
         self.clock = ClockMsg()
@@ -128,7 +133,9 @@ class SimPlantNode(IlcNode):
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.resent = 0
         self.events.publish(event_msg("started", self.trial))
-        self.pub_wall, self.answered, self.on_time = [], {}, 0
+        self.pub_wall, self.pub_ns, self.answered = [], [], {}
+        self.on_time = self.checked = 0
+        self.skips = []
         self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
             self.publish_sample(0)
@@ -154,6 +161,7 @@ class SimPlantNode(IlcNode):
             self.waiting_since = time.monotonic()
         else:
             self.pub_wall.append(time.perf_counter())
+            self.pub_ns.append(ns)
 
     def on_command(self, data: bytes) -> None:
         # Non-finite, wrong-length and absurd (beyond 10x the effort limit: no mixer sends
@@ -180,12 +188,18 @@ class SimPlantNode(IlcNode):
             except IlcError:
                 pass  # (the mixer's own topic: a stampless message is not an answer)
 
-    def step(self, tau: FloatArray) -> None:
+    def integrate(self, tau: FloatArray) -> bool:
+        """One period under ``tau`` (n,) [N·m]; False (and a fatal exit) if the plant fails."""
         try:
             self.plant.step(tau)
         except IlcError as exc:
             self.get_logger().fatal(f"trial {self.trial} sample {self.i}: {exc}")
             self.finish(1)
+            return False
+        return True
+
+    def step(self, tau: FloatArray) -> None:
+        if not self.integrate(tau):
             return
         if self.i + 1 < self.n_samples:
             self.publish_sample(self.i + 1)
@@ -195,19 +209,24 @@ class SimPlantNode(IlcNode):
     def end_trial(self, status: str) -> None:
         if self.i < 0:
             return
-        stats: dict[str, float] = {}
+        stats: dict[str, Any] = {}
         if self.mode == "realtime" and len(self.pub_wall) > 2:
-            period = self.period_ns * 1e-9
-            jitter = np.abs(np.diff(self.pub_wall) - period) * 1e3
-            stamps = self.start_ns + np.arange(len(self.pub_wall)) * self.period_ns
+            # A gap after a stall counts against the jitter as the period it really was.
+            jitter = np.abs(np.diff(self.pub_wall) - self.period_ns * 1e-9) * 1e3
             lat = np.array([self.answered[s] - w for s, w in
-                            zip(stamps, self.pub_wall, strict=True) if s in self.answered]) * 1e3
-            stats = {"on_time_fraction": self.on_time / max(len(self.pub_wall) - 1, 1),
+                            zip(self.pub_ns, self.pub_wall, strict=True)
+                            if s in self.answered]) * 1e3
+            skipped = sum(m for _, m in self.skips)
+            # Every sample reached counts: a skipped one had no command in time.
+            stats = {"on_time_fraction": self.on_time / max(self.checked + skipped, 1),
                      "jitter_p99_ms": float(np.percentile(jitter, 99)),
                      "jitter_max_ms": float(jitter.max()),
                      "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
                      "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
-                     "answered_fraction": lat.size / len(self.pub_wall)}
+                     "answered_fraction": lat.size / len(self.pub_wall),
+                     "skipped_samples": skipped, "stalls": len(self.skips),
+                     # the longest stalls, to place them: [sample reached, samples skipped]
+                     "longest_stalls": sorted(self.skips, key=lambda x: -x[1])[:10]}
         self.i, self.deadline, self.waiting_since = -1, None, None
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.
@@ -223,15 +242,30 @@ class SimPlantNode(IlcNode):
     def on_deadline(self) -> None:
         if self.deadline is None:
             return
-        self.deadline += self.period_ns * 1e-9
+        period, due = self.period_ns * 1e-9, self.deadline
         if self.i < 0:
+            self.deadline = due + period
             self.publish_sample(0)
             return
-        prev_ns = self.start_ns + self.i * self.period_ns
-        if prev_ns in self.answered:
+        self.checked += 1
+        if self.start_ns + self.i * self.period_ns in self.answered:
             self.on_time += 1
-        zero = np.zeros(len(self.joints))
-        self.step(self.latest_cmd if self.latest_cmd is not None else zero)
+        tau = self.latest_cmd if self.latest_cmd is not None else np.zeros(len(self.joints))
+        # Late by whole periods: the arm moved on under the held command meanwhile, and
+        # those samples were never read, as on a hardware loop that overran. Publishing
+        # them all back to back (as this loop did) had the controllers answer samples
+        # already obsolete, which kept them late for another 0.4x the stall.
+        missed = max(min(int((time.perf_counter() - due) / period), self.n_samples - 2 - self.i),
+                     0)
+        self.deadline = due + (missed + 1) * period
+        if missed:
+            self.skips.append((self.i + missed + 1, missed))
+        for _ in range(missed):
+            if not self.integrate(tau):
+                return
+            self.i += 1
+            self.true_q[self.i] = self.plant.q
+        self.step(tau)
 
     def check_timeout(self) -> None:
         since = self.waiting_since
