@@ -48,6 +48,7 @@ from ilc_ros.conversions import (
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
 from ilc_ros.core.experiment import build_model, build_plant
+from ilc_ros.core.timing import TickStats
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 
 
@@ -74,11 +75,7 @@ class SimPlantNode(IlcNode):
         self.latest_cmd: FloatArray | None = None
         self.deadline: float | None = None
         self.absurd = 10.0 * np.asarray(self.cfg["robot"]["effort_limit"], dtype=np.float64)
-        self.pub_wall: list[float] = []
-        self.pub_ns: list[int] = []
-        self.answered: dict[int, float] = {}
-        self.on_time = self.checked = 0
-        self.skips: list[tuple[int, int]] = []  # (sample, samples skipped) per stall
+        self.timing = TickStats(self.period_ns)
         self.true_q = np.zeros((0, len(self.joints)))
         self.js_out = JointStateWriter(self.joints)
         self.clock = ClockMsg()
@@ -133,9 +130,7 @@ class SimPlantNode(IlcNode):
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.resent = 0
         self.events.publish(event_msg("started", self.trial))
-        self.pub_wall, self.pub_ns, self.answered = [], [], {}
-        self.on_time = self.checked = 0
-        self.skips = []
+        self.timing = TickStats(self.period_ns)
         self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
             self.publish_sample(0)
@@ -160,8 +155,7 @@ class SimPlantNode(IlcNode):
         if self.mode == "lockstep":
             self.waiting_since = time.monotonic()
         else:
-            self.pub_wall.append(time.perf_counter())
-            self.pub_ns.append(ns)
+            self.timing.published(ns, time.perf_counter())
 
     def on_command(self, data: bytes) -> None:
         # Non-finite, wrong-length and absurd (beyond 10x the effort limit: no mixer sends
@@ -184,7 +178,7 @@ class SimPlantNode(IlcNode):
     def on_total(self, data: bytes) -> None:
         if self.mode != "lockstep" and self.i >= 0:
             try:
-                self.answered[cdr_stamp_ns(data)] = time.perf_counter()
+                self.timing.answer(cdr_stamp_ns(data), time.perf_counter())
             except IlcError:
                 pass  # (the mixer's own topic: a stampless message is not an answer)
 
@@ -209,24 +203,7 @@ class SimPlantNode(IlcNode):
     def end_trial(self, status: str) -> None:
         if self.i < 0:
             return
-        stats: dict[str, Any] = {}
-        if self.mode == "realtime" and len(self.pub_wall) > 2:
-            # A gap after a stall counts against the jitter as the period it really was.
-            jitter = np.abs(np.diff(self.pub_wall) - self.period_ns * 1e-9) * 1e3
-            lat = np.array([self.answered[s] - w for s, w in
-                            zip(self.pub_ns, self.pub_wall, strict=True)
-                            if s in self.answered]) * 1e3
-            skipped = sum(m for _, m in self.skips)
-            # Every sample reached counts: a skipped one had no command in time.
-            stats = {"on_time_fraction": self.on_time / max(self.checked + skipped, 1),
-                     "jitter_p99_ms": float(np.percentile(jitter, 99)),
-                     "jitter_max_ms": float(jitter.max()),
-                     "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
-                     "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
-                     "answered_fraction": lat.size / len(self.pub_wall),
-                     "skipped_samples": skipped, "stalls": len(self.skips),
-                     # the longest stalls, to place them: [sample reached, samples skipped]
-                     "longest_stalls": sorted(self.skips, key=lambda x: -x[1])[:10]}
+        stats = self.timing.report() if self.mode == "realtime" else {}
         self.i, self.deadline, self.waiting_since = -1, None, None
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.
@@ -247,9 +224,7 @@ class SimPlantNode(IlcNode):
             self.deadline = due + period
             self.publish_sample(0)
             return
-        self.checked += 1
-        if self.start_ns + self.i * self.period_ns in self.answered:
-            self.on_time += 1
+        self.timing.tick(self.start_ns + self.i * self.period_ns)
         tau = self.latest_cmd if self.latest_cmd is not None else np.zeros(len(self.joints))
         # Late by whole periods: the arm moved on under the held command meanwhile, and
         # those samples were never read, as on a hardware loop that overran. Publishing
@@ -259,7 +234,7 @@ class SimPlantNode(IlcNode):
                      0)
         self.deadline = due + (missed + 1) * period
         if missed:
-            self.skips.append((self.i + missed + 1, missed))
+            self.timing.skipped(self.i + missed + 1, missed)
         for _ in range(missed):
             if not self.integrate(tau):
                 return

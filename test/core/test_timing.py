@@ -1,0 +1,63 @@
+"""Real-time trial timing: on-time share, skips, jitter, latency."""
+
+from __future__ import annotations
+
+import pytest
+from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.timing import TickStats
+
+P_NS = 1_000_000  # 1 kHz
+
+
+def _loop(stats: TickStats, n: int, answer_after: float | None, start: int = 0) -> None:
+    """``n`` samples published on the exact grid, each answered ``answer_after`` s later."""
+    for i in range(start, start + n):
+        ns, wall = i * P_NS, i * 1e-3
+        if i > 0:
+            stats.tick((i - 1) * P_NS)
+        stats.published(ns, wall)
+        if answer_after is not None:
+            stats.answer(ns, wall + answer_after)
+
+
+def test_a_perfect_loop_is_all_on_time_without_jitter() -> None:
+    s = TickStats(P_NS)
+    _loop(s, 100, 2e-4)
+    r = s.report()
+    assert r["on_time_fraction"] == 1.0
+    assert r["jitter_max_ms"] == pytest.approx(0.0, abs=1e-9)
+    assert r["latency_p50_ms"] == pytest.approx(0.2)
+    assert r["skipped_samples"] == r["stalls"] == 0 and r["answered_fraction"] == 1.0
+
+
+def test_no_answer_is_never_on_time() -> None:
+    s = TickStats(P_NS)
+    _loop(s, 50, None)
+    r = s.report()
+    assert r["on_time_fraction"] == 0.0
+    assert r["latency_p50_ms"] == -1.0 and r["answered_fraction"] == 0.0
+
+
+def test_skipped_samples_count_as_late_and_their_gap_as_jitter() -> None:
+    s = TickStats(P_NS)
+    _loop(s, 10, 2e-4)  # samples 0..9
+    s.tick(9 * P_NS)
+    s.skipped(15, 5)  # 10..14 never published; the loop woke at sample 15
+    _loop(s, 10, 2e-4, start=15)  # (its first tick re-checks 14: unanswered, late)
+    r = s.report()
+    # ticks past 0..9 and 15..23 (19) plus 14, against 19 + 1 + 5 skipped
+    assert r["on_time_fraction"] == pytest.approx(19 / 25)
+    assert r["skipped_samples"] == 5 and r["stalls"] == 1
+    assert r["longest_stalls"] == [[15, 5]]
+    assert r["jitter_max_ms"] == pytest.approx(5.0)  # a 6 ms period between 9 and 15
+
+
+def test_too_few_samples_report_nothing() -> None:
+    s = TickStats(P_NS)
+    _loop(s, 2, 1e-4)
+    assert s.report() == {}
+
+
+def test_a_period_must_be_positive() -> None:
+    with pytest.raises(IlcValueError, match="period_ns"):
+        TickStats(0)
