@@ -27,7 +27,7 @@ from ilc_ros.core.trajectory import Knots, ReferenceTable
 __all__ = [
     "NS", "stamp_ns", "ns_time", "RawJointState", "cdr_stamp_ns", "parse_joint_state",
     "parse_float64_array",
-    "JointMap", "StateGuard", "JointStateWriter",
+    "JointMap", "StateGuard", "JointStateWriter", "CommandWriter",
     "reference_msg", "reference_from_msg", "reference_table", "feedforward_msg",
     "feedforward_from_msg",
     "array_crc", "event_msg", "parse_event",
@@ -289,30 +289,122 @@ class StateGuard:
         return ns, q, v if velocity else None
 
 
-class JointStateWriter:
-    """Fills one reused JointState per publisher: a sample's cost without allocations.
+_NONE = np.zeros(0)
 
-    ``publish`` serialises the message at once, so reusing it is safe.
+
+class _CdrTemplate:
+    """A CDR message (XCDR1, little endian) whose fixed part is written once.
+
+    Built field by field with the layout rules :func:`parse_joint_state` reads by;
+    :meth:`fill` then writes the variable numbers in place, at offsets fixed by the
+    element counts. What rmw_fastrtps would write, checked against rclpy's
+    deserialisation in ``test_cdr.py``.
+    """
+
+    def __init__(self) -> None:
+        self.buf = bytearray(b"\x00\x01\x00\x00")  # encapsulation: CDR, little endian
+        self.doubles: list[tuple[int, int]] = []  # (offset, count) of each double block
+
+    def align(self, a: int) -> None:
+        self.buf.extend(bytes(-(len(self.buf) - 4) % a))
+
+    def u32(self, x: int) -> None:
+        self.align(4)
+        self.buf += struct.pack("<I", x)
+
+    def string(self, text: str) -> None:
+        raw = text.encode() + b"\x00"
+        self.u32(len(raw))
+        self.buf += raw
+
+    def double_seq(self, n: int) -> None:
+        self.u32(n)
+        if n:  # aligned to 8 only when it has elements
+            self.align(8)
+        self.doubles.append((len(self.buf), n))
+        self.buf.extend(bytes(8 * n))
+
+    def fill(self, *blocks: FloatArray) -> bytes:
+        """The message with each double sequence's values replaced, in order (an empty
+        sequence takes an empty array; every length must match the template's)."""
+        view = memoryview(self.buf)
+        for (off, n), x in zip(self.doubles, blocks, strict=True):
+            raw = np.ascontiguousarray(x, dtype="<f8").tobytes()
+            if len(raw) != 8 * n:
+                raise IlcShapeError(f"expected {n} values, got {len(raw) // 8}")
+            view[off:off + 8 * n] = raw
+        return bytes(self.buf)
+
+
+class JointStateWriter:
+    """Serialised JointStates for one publisher: ``publish`` takes the bytes as they are.
+
+    rclpy's conversion and serialisation of a 4-joint JointState cost about 5-7 µs of a
+    publish, writing the CDR here about 1.5 µs (measured); names and frame_id are
+    written once.
+
+    Parameters
+    ----------
+    names : list of str
+        Joint names, in the order of every array given.
     """
 
     def __init__(self, names: list[str]) -> None:
-        self.msg = JointState()
-        self.msg.name = names
-        self._stamp = self.msg.header.stamp
+        n = len(names)
+        self._effort = self._template(names, (0, 0, n))
+        self._state = self._template(names, (n, n, n))
+        self.last = b""  #: the bytes of the last message written
 
-    def effort(self, ns: int, effort: FloatArray) -> JointState:
-        """The message stamped ``ns`` with ``effort`` (n,) [N·m]."""
-        self._stamp.sec, self._stamp.nanosec = divmod(ns, NS)
-        self.msg.effort = _buf(effort)
-        return self.msg
+    @staticmethod
+    def _template(names: list[str], counts: tuple[int, int, int]) -> _CdrTemplate:
+        t = _CdrTemplate()
+        t.buf += struct.pack("<iI", 0, 0)  # header.stamp, written per message
+        t.string("")  # header.frame_id
+        t.u32(len(names))
+        for name in names:
+            t.string(name)
+        for n in counts:  # position, velocity, effort
+            t.double_seq(n)
+        return t
 
-    def state(self, ns: int, q: FloatArray, v: FloatArray, effort: FloatArray) -> JointState:
+    @staticmethod
+    def _stamp(t: _CdrTemplate, ns: int) -> None:
+        try:
+            struct.pack_into("<iI", t.buf, 4, *divmod(ns, NS))
+        except struct.error as exc:
+            raise IlcValueError(f"stamp {ns} ns does not fit builtin_interfaces/Time") from exc
+
+    def effort(self, ns: int, effort: FloatArray) -> bytes:
+        """The message stamped ``ns`` with ``effort`` (n,) [N·m] only.
+
+        Raises
+        ------
+        IlcShapeError
+            ``effort`` does not have one value per joint.
+        """
+        self._stamp(self._effort, ns)
+        self.last = self._effort.fill(_NONE, _NONE, effort)
+        return self.last
+
+    def state(self, ns: int, q: FloatArray, v: FloatArray, effort: FloatArray) -> bytes:
         """The message stamped ``ns`` with position [rad], velocity [rad/s], effort [N·m]."""
-        self._stamp.sec, self._stamp.nanosec = divmod(ns, NS)
-        self.msg.position = _buf(q)
-        self.msg.velocity = _buf(v)
-        self.msg.effort = _buf(effort)
-        return self.msg
+        self._stamp(self._state, ns)
+        self.last = self._state.fill(q, v, effort)
+        return self.last
+
+
+class CommandWriter:
+    """Serialised ``std_msgs/Float64MultiArray`` commands of ``n`` values, empty layout."""
+
+    def __init__(self, n: int) -> None:
+        self._t = _CdrTemplate()
+        self._t.u32(0)  # layout.dim: none
+        self._t.u32(0)  # layout.data_offset
+        self._t.double_seq(n)
+
+    def command(self, tau: FloatArray) -> bytes:
+        """The message carrying ``tau`` (n,) [N·m]."""
+        return self._t.fill(tau)
 
 
 def reference_msg(knots: Knots, joints: list[str], start_ns: int) -> JointTrajectory:

@@ -1,4 +1,4 @@
-"""parse_joint_state and cdr_stamp_ns against rclpy's own (de)serialisation."""
+"""The CDR readers and writers of conversions.py against rclpy's own (de)serialisation."""
 
 from __future__ import annotations
 
@@ -7,14 +7,16 @@ import random
 import numpy as np
 import pytest
 from ilc_ros.conversions import (
+    CommandWriter,
     JointMap,
+    JointStateWriter,
     StateGuard,
     cdr_stamp_ns,
     parse_float64_array,
     parse_joint_state,
 )
-from ilc_ros.core.errors import IlcValueError
-from rclpy.serialization import serialize_message
+from ilc_ros.core.errors import IlcShapeError, IlcValueError
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -103,3 +105,45 @@ def test_float64_array_parse_equals_rclpy() -> None:
         parse_float64_array(b"\x00\x01\x00\x00\x00\x00\x00\x00\x00\x00\x00\x00\x09")
     with pytest.raises(IlcValueError):
         parse_float64_array(b"\x00\x01")
+
+
+@pytest.mark.parametrize("k", [0, 1, 4, 7])
+def test_written_joint_states_deserialise_to_what_was_written(k: int) -> None:
+    rng = np.random.default_rng(k)
+    names = [("é" if i % 3 else "joint") * (i % 4) + str(i) for i in range(k)]
+    w = JointStateWriter(names)
+    for _ in range(200):  # the same writer again and again: nothing of one leaks into another
+        ns = int(rng.integers(0, 2**31 * 10**9))
+        q, v, tau = rng.normal(size=(3, k)) * 1e3
+        for state in (True, False):
+            data = w.state(ns, q, v, tau) if state else w.effort(ns, tau)
+            fields = (q, v, tau) if state else (np.zeros(0), np.zeros(0), tau)
+            m = deserialize_message(data, JointState)
+            assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == ns
+            assert m.header.frame_id == "" and list(m.name) == names
+            for field, want in zip(("position", "velocity", "effort"), fields, strict=True):
+                np.testing.assert_array_equal(np.asarray(getattr(m, field)), want)
+            assert w.last == data
+            assert parse_joint_state(data).ns == ns == cdr_stamp_ns(data)
+
+
+def test_written_commands_deserialise_to_what_was_written() -> None:
+    rng = np.random.default_rng(3)
+    for n in (0, 1, 4, 9):
+        w = CommandWriter(n)
+        for _ in range(50):
+            tau = rng.normal(size=n)
+            data = w.command(tau)
+            m = deserialize_message(data, Float64MultiArray)
+            np.testing.assert_array_equal(np.asarray(m.data), tau)
+            assert list(m.layout.dim) == [] and m.layout.data_offset == 0
+            assert parse_float64_array(data) == tuple(tau)
+
+
+def test_a_writer_refuses_the_wrong_number_of_values() -> None:
+    with pytest.raises(IlcShapeError, match="expected 4 values, got 3"):
+        JointStateWriter(["a", "b", "c", "d"]).effort(0, np.zeros(3))
+    with pytest.raises(IlcShapeError):
+        CommandWriter(4).command(np.zeros(5))
+    with pytest.raises(IlcValueError, match="does not fit"):
+        JointStateWriter(["a"]).effort(2**31 * 10**9, np.zeros(1))

@@ -23,6 +23,7 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
 from ilc_ros.conversions import (
+    CommandWriter,
     JointMap,
     JointStateWriter,
     event_msg,
@@ -58,7 +59,7 @@ class EffortMixerNode(IlcNode):
         self.hold_bias = np.zeros(len(self.joints))
         self.last_tau = np.zeros(len(self.joints))
         self.total = JointStateWriter(self.joints)
-        self.cmd = Float64MultiArray()
+        self.cmd = CommandWriter(len(self.joints))
         self.buf: dict[int, list[FloatArray | None]] = {}
         self.last_ns = -1
         # When the oldest sample still unanswered by each contributor arrived [s]
@@ -168,8 +169,7 @@ class EffortMixerNode(IlcNode):
 
     def _emit(self, ns: int, tau: FloatArray) -> None:
         self.last_tau = tau
-        self.cmd.data = tau.tolist()
-        self.cmd_pub.publish(self.cmd)
+        self.cmd_pub.publish(self.cmd.command(tau))
         if self.realtime:  # the plant times its answers with it
             self.total_pub.publish(self.total.effort(ns, tau))
         self.last_ns = ns

@@ -81,7 +81,7 @@ class IterationManagerNode(IlcNode):
         self.start_ns = 0
         self.q = np.full_like(self.memory, np.nan)
         self.t_wall = 0.0
-        self.rt_stats: dict[str, float] = {}
+        self.rt_stats: dict[str, object] = {}
         self.guard = self.state_guard(self.exp.model)
         self.abort_reason: str | None = None
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)

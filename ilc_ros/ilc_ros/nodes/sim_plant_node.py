@@ -82,7 +82,8 @@ class SimPlantNode(IlcNode):
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.traj_pub = self.create_publisher(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                               LATCHED_QOS)
-        self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
+        if self.mode == "lockstep":  # the contract's /clock: lockstep only
+            self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         # raw=True on the per-sample topics: read from the CDR (see parse_joint_state)
         self.create_subscription(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS,
@@ -148,11 +149,11 @@ class SimPlantNode(IlcNode):
         q_m, v_m = p.measure()
         # /joint_states first: it starts the critical path.
         self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
-        self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
-        self.clock_pub.publish(self.clock)
         self.true_q[i] = p.q
         self.i = i
-        if self.mode == "lockstep":
+        if self.mode == "lockstep":  # (in real time the clock is the wall clock)
+            self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
+            self.clock_pub.publish(self.clock)
             self.waiting_since = time.monotonic()
         else:
             self.timing.published(ns, time.perf_counter())
@@ -249,7 +250,7 @@ class SimPlantNode(IlcNode):
             # The first sample can be lost while endpoints still match (slow discovery on
             # a loaded machine): send the very same message again; nothing else changes.
             self.resent += 1
-            self.js_pub.publish(self.js_out.msg)
+            self.js_pub.publish(self.js_out.last)
             self.waiting_since = time.monotonic()
             return
         if since is not None and time.monotonic() - since > self.step_timeout:
