@@ -75,34 +75,39 @@ def recorder_installed() -> bool:
 def baseline(duration: float, priority: int = 20) -> dict:
     """A bare 1 kHz loop under SCHED_FIFO ``priority`` for ``duration`` [s], in this process.
 
-    It sleeps to each tick and does nothing else; a tick more than a period late skips the
-    ticks it missed, as the plant does. Returns on-time fraction, skipped ticks, p99 and
-    max period jitter [ms], and how the loop was scheduled.
+    It waits for each tick as the plant's spin loop does (sleeps until 0.5 ms before it,
+    then polls) and does nothing else; a tick more than a period late skips the ticks it
+    missed, and :class:`~ilc_ros.core.timing.TickStats` scores it as it scores the plant,
+    every tick counting as answered at once. What the machine allows any 1 kHz loop.
     """
     import os
+
+    from ilc_ros.core.timing import TickStats
 
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         sched = f"SCHED_FIFO {priority}"
     except (OSError, AttributeError) as exc:
         sched = f"normal scheduling ({exc})"
-    period, n = 1e-3, round(duration * 1e3)
-    due, walls, skipped, i = time.perf_counter() + period, [], 0, 0
-    while i < n:
+    period_ns, n = 1_000_000, round(duration * 1e3)
+    period, stats = period_ns * 1e-9, TickStats(period_ns)
+    due, i = time.perf_counter() + period, -1
+    while i < n - 1:
         while (rem := due - time.perf_counter()) > 0:
-            time.sleep(rem if rem > 5e-4 else 0)  # the plant's last stretch is polled too
+            if rem > 5e-4:
+                time.sleep(rem - 5e-4)
         now = time.perf_counter()
-        missed = min(int((now - due) / period), n - 1 - i)
-        skipped += missed
+        if i >= 0:
+            stats.tick(i * period_ns)
+        missed = max(min(int((now - due) / period), n - 2 - i), 0)
+        if missed:
+            stats.skipped(i + missed + 1, missed)
         i += missed + 1
-        walls.append(now)
+        stats.published(i * period_ns, now)
+        stats.answer(i * period_ns, now)
         due += (missed + 1) * period
-    import numpy as np
-
-    jitter = np.abs(np.diff(walls) - period) * 1e3
-    return {"on_time": 1 - skipped / n, "skipped": skipped,
-            "jitter_p99_ms": float(np.percentile(jitter, 99)),
-            "jitter_max_ms": float(jitter.max()), "sched": sched}
+    stats.tick(i * period_ns)
+    return dict(stats.report(), sched=sched)
 
 
 def main() -> int:
@@ -156,9 +161,10 @@ def main() -> int:
             res = subprocess.run([sys.executable, __file__, "--baseline", "--duration", str(d)],
                                  capture_output=True, text=True, check=True)
             b = json.loads(res.stdout)
-            print(f"bare 1 kHz loop ({b['sched']}, {d:g} s, nothing else running): on time "
-                  f"{100 * b['on_time']:6.2f} % ({b['skipped']} ticks skipped)  jitter p99 "
-                  f"{b['jitter_p99_ms']:.3f} ms (max {b['jitter_max_ms']:.2f})", flush=True)
+            print(f"bare 1 kHz loop ({b['sched']}, {d:g} s, by itself): on time "
+                  f"{100 * b['on_time_fraction']:6.2f} % ({b['skipped_samples']} ticks skipped"
+                  f" in {b['stalls']} stalls)  jitter p99 {b['jitter_p99_ms']:.3f} ms (max "
+                  f"{b['jitter_max_ms']:.2f})", flush=True)
         lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
         ref = [t["rmse"] for t in lock_doc["trials"]]
         for layout in layouts:

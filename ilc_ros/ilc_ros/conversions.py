@@ -340,7 +340,7 @@ class JointStateWriter:
     """Serialised JointStates for one publisher: ``publish`` takes the bytes as they are.
 
     rclpy's conversion and serialisation of a 4-joint JointState cost about 5-7 µs of a
-    publish, writing the CDR here about 1.5 µs (measured); names and frame_id are
+    publish, writing the CDR here about 2 µs (measured); names and frame_id are
     written once.
 
     Parameters
@@ -381,13 +381,18 @@ class JointStateWriter:
         ------
         IlcShapeError
             ``effort`` does not have one value per joint.
+        IlcValueError
+            ``ns`` does not fit ``builtin_interfaces/Time`` (int32 seconds).
         """
         self._stamp(self._effort, ns)
         self.last = self._effort.fill(_NONE, _NONE, effort)
         return self.last
 
     def state(self, ns: int, q: FloatArray, v: FloatArray, effort: FloatArray) -> bytes:
-        """The message stamped ``ns`` with position [rad], velocity [rad/s], effort [N·m]."""
+        """The message stamped ``ns`` with position [rad], velocity [rad/s], effort [N·m].
+
+        Each array is (n,); raises as :meth:`effort` does.
+        """
         self._stamp(self._state, ns)
         self.last = self._state.fill(q, v, effort)
         return self.last

@@ -10,10 +10,14 @@ P_NS = 1_000_000  # 1 kHz
 
 
 def _loop(stats: TickStats, n: int, answer_after: float | None, start: int = 0) -> None:
-    """``n`` samples published on the exact grid, each answered ``answer_after`` s later."""
+    """``n`` samples published on the exact grid, each answered ``answer_after`` s later.
+
+    As the plant does: each tick checks the sample before it, except the first (trial
+    start, or the sample a skip reached: the tick before it checked the last published).
+    """
     for i in range(start, start + n):
         ns, wall = i * P_NS, i * 1e-3
-        if i > 0:
+        if i > start:
             stats.tick((i - 1) * P_NS)
         stats.published(ns, wall)
         if answer_after is not None:
@@ -41,12 +45,14 @@ def test_no_answer_is_never_on_time() -> None:
 def test_skipped_samples_count_as_late_and_their_gap_as_jitter() -> None:
     s = TickStats(P_NS)
     _loop(s, 10, 2e-4)  # samples 0..9
-    s.tick(9 * P_NS)
+    s.tick(9 * P_NS)  # the late tick: 9 was answered
     s.skipped(15, 5)  # 10..14 never published; the loop woke at sample 15
-    _loop(s, 10, 2e-4, start=15)  # (its first tick re-checks 14: unanswered, late)
+    _loop(s, 10, 2e-4, start=15)  # 15..24
+    s.tick(24 * P_NS)  # the trial's last tick
     r = s.report()
-    # ticks past 0..9 and 15..23 (19) plus 14, against 19 + 1 + 5 skipped
-    assert r["on_time_fraction"] == pytest.approx(19 / 25)
+    # 20 samples ticked past, all answered, and 5 skipped: 20 of 25 in time
+    assert r["on_time_fraction"] == pytest.approx(20 / 25)
+    assert r["answered_fraction"] == pytest.approx(20 / 25)
     assert r["skipped_samples"] == 5 and r["stalls"] == 1
     assert r["longest_stalls"] == [[15, 5]]
     assert r["jitter_max_ms"] == pytest.approx(5.0)  # a 6 ms period between 9 and 15

@@ -77,7 +77,7 @@ def test_realtime_stall_skips_the_missed_samples_and_learns_on(
     assert stalled["index"] == 1, trials
     assert stalled["samples"] == 3000
     longest = stalled["longest_stalls"][0]
-    assert 100 <= longest[1] <= 3000 - longest[0], longest  # about 150 samples skipped
+    assert 100 <= longest[1] < longest[0] <= 2999, longest  # about 150 samples skipped
     # every sample counts: the skipped ones are late
     assert stalled["on_time_fraction"] <= 1 - stalled["skipped_samples"] / 3000
     for t in trials:

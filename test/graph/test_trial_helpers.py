@@ -48,3 +48,10 @@ def test_pacer_on_hardware_answers_each_new_stamp() -> None:
     assert p.targets(tr, 1003) == []
     assert p.targets(tr, 999) == []  # before the trial
     assert p.targets(tr, 1041) == []  # after its last grid sample
+
+
+def test_pacer_answers_a_trial_whose_first_samples_it_missed() -> None:
+    tr, p = _clock(n=8), FeedforwardPacer(ahead=True)
+    p.started()
+    assert p.targets(tr, 1030) == [1030, 1040]  # 0 went out at 'start'; 1030 nobody's
+    assert p.targets(tr, 1040) == [1050]

@@ -73,7 +73,8 @@ class TickStats:
             ``jitter_p99_ms``/``jitter_max_ms`` (|period between published samples - 1/rate|
             [ms]; a gap after a stall counts as the period it really was),
             ``latency_p50_ms``/``latency_p99_ms`` (publish to command arrival [ms], -1 if
-            none arrived), ``answered_fraction``, ``skipped_samples``, ``stalls`` and
+            none arrived), ``answered_fraction`` (samples with a command at all, of every
+            sample published or skipped), ``skipped_samples``, ``stalls`` and
             ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``).
         """
         if len(self.pub_wall) < 3:
@@ -88,7 +89,7 @@ class TickStats:
                 "jitter_max_ms": float(jitter.max()),
                 "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
                 "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
-                "answered_fraction": lat.size / len(self.pub_wall),
+                "answered_fraction": lat.size / (len(self.pub_wall) + skipped),
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
                                    sorted(self.skips, key=lambda x: -x[1])[:10]]}

@@ -76,7 +76,8 @@ class FeedforwardPacer:
     between a sample and its command. Sample 0 is answered at ``start``, and again only
     when the plant resends it (its first answer went out before the mixer had matched).
     A sample further ahead than the one answered (the real-time plant skips the samples
-    a stall made it miss) is answered itself as well. A stamp not newer than the last
+    a stall made it miss, or a trial's first samples were lost) is answered itself as
+    well. A stamp not newer than the last
     one seen (a repeat, a stamp going backwards, a malformed message's) asks for
     nothing: a bad stream cannot make it publish more than two answers a message.
 
@@ -107,9 +108,13 @@ class FeedforwardPacer:
                 out.append(ns)
         if ns <= self.last_ns and not resent:
             return out
-        if self.ahead and tr.start_ns <= self.last_ns and ns > self.last_ns + tr.period_ns \
-                and tr.locate(ns) is not None:
-            out.append(ns)  # skipped to: nobody answered it ahead
+        if self.ahead:
+            # Answered already: one past the last sample seen this trial, else sample 0 (at
+            # 'start'). Anything beyond was skipped to (or the first samples were lost).
+            covered = self.last_ns + tr.period_ns if self.last_ns >= tr.start_ns \
+                else tr.start_ns
+            if ns > covered and tr.locate(ns) is not None:
+                out.append(ns)
         self.last_ns = max(self.last_ns, ns)
         t = ns + (tr.period_ns if self.ahead else 0)
         if tr.locate(t) is not None:

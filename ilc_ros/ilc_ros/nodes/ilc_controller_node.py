@@ -35,7 +35,8 @@ from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
 from ilc_ros.nodes._trial import TrialClock
 
-#: After the end event, wait this long [s] for feedback samples still in flight.
+#: After the end event, wait this long [s] for the last sample's feedback (what follows
+#: it in stamp order is then in); on hardware the last grid sample may never be answered.
 STRAGGLER_WAIT = 2.0
 
 

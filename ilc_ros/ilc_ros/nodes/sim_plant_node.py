@@ -78,11 +78,11 @@ class SimPlantNode(IlcNode):
         self.timing = TickStats(self.period_ns)
         self.true_q = np.zeros((0, len(self.joints)))
         self.js_out = JointStateWriter(self.joints)
-        self.clock = ClockMsg()
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.traj_pub = self.create_publisher(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                               LATCHED_QOS)
         if self.mode == "lockstep":  # the contract's /clock: lockstep only
+            self.clock = ClockMsg()
             self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         # raw=True on the per-sample topics: read from the CDR (see parse_joint_state)
