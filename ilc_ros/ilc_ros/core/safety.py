@@ -17,7 +17,7 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError
 
-__all__ = ["Envelope"]
+__all__ = ["Envelope", "Watchdog"]
 
 
 @dataclass(frozen=True)
@@ -85,3 +85,72 @@ class Envelope:
             return (f"joint {j} at {q[j]:.4f} rad is within {self.margin:.4f} rad of its "
                     f"limit {lim:.4f} rad")
         return None
+
+
+class Watchdog:
+    """Which of ``n`` contributors went silent while samples flow (the mixer's rule).
+
+    A contributor is *silent* when a sample has waited longer than ``timeout`` for its
+    answer since the sample arrived, while another contributor has answered since: the
+    quiet between trials marks nobody, and a stall of the whole process or machine
+    (samples and answers late together) is not taken for a dead node. Nor is a stall of
+    the watcher itself: when its checks come more than ``timeout / 2`` apart, the answers
+    it has not yet seen may be queued behind it, so every wait starts again (seen here:
+    an 85 ms pause of the whole VM let a feedforward answer be taken before the feedback
+    answer queued ahead of it, and the feedback was called silent).
+
+    Parameters
+    ----------
+    n : int
+        Contributors, indexed 0..n-1.
+    timeout : float [s]
+        Longest wait for an answer, > 0.
+
+    Raises
+    ------
+    IlcConfigError
+        If ``n`` < 1 or ``timeout`` is not positive and finite.
+    """
+
+    def __init__(self, n: int, timeout: float) -> None:
+        if n < 1:
+            raise IlcConfigError("watchdog contributors", n, "at least one")
+        if not (np.isfinite(timeout) and timeout > 0):
+            raise IlcConfigError("safety.watchdog_timeout", timeout, "must be > 0 s")
+        self.n, self.timeout = n, float(timeout)
+        self.waiting: list[float | None] = [None] * n  # arrival of the oldest unanswered
+        self.answered_at = [0.0] * n
+        self.stale = [False] * n
+        self.checked: float | None = None
+
+    def reset(self) -> None:
+        """A new phase: nobody waits, nobody is stale."""
+        self.waiting = [None] * self.n
+        self.stale = [False] * self.n
+
+    def arrived(self, now: float, answered: list[bool]) -> None:
+        """A sample arrived at ``now`` [s]; ``answered[k]``: contributor k answered it already."""
+        self.waiting = [w if w is not None or answered[k] else now
+                        for k, w in enumerate(self.waiting)]
+
+    def answer(self, k: int, now: float) -> bool:
+        """Contributor ``k`` answered at ``now`` [s]; True if it had been stale (it is back)."""
+        self.waiting[k] = None
+        self.answered_at[k] = now
+        back, self.stale[k] = self.stale[k], False
+        return back
+
+    def check(self, now: float) -> list[tuple[int, float]]:
+        """Contributors newly found silent at ``now`` [s], with how long [s]; marks them stale."""
+        if self.checked is not None and now - self.checked > self.timeout / 2:
+            self.waiting = [None if w is None else now for w in self.waiting]
+        self.checked = now
+        found = []
+        for k, since in enumerate(self.waiting):
+            if since is None or self.stale[k] or now - since <= self.timeout:
+                continue
+            others = max((self.answered_at[j] for j in range(self.n) if j != k), default=0.0)
+            if others > since:
+                self.stale[k] = True
+                found.append((k, now - since))
+        return found

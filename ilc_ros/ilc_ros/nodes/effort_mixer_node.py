@@ -34,6 +34,7 @@ from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_model
+from ilc_ros.core.safety import Watchdog
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
 
 SOURCES = (topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC)
@@ -62,10 +63,7 @@ class EffortMixerNode(IlcNode):
         self.cmd = CommandWriter(len(self.joints))
         self.buf: dict[int, list[FloatArray | None]] = {}
         self.last_ns = -1
-        # When the oldest sample still unanswered by each contributor arrived [s]
-        self.waiting: list[float | None] = [None, None, None]
-        self.answered_at = [0.0, 0.0, 0.0]  # when each contributor last answered [s]
-        self.stale = [False] * 3
+        self.dog = Watchdog(len(SOURCES), self.timeout)
         self.state: tuple[int, FloatArray, FloatArray] | None = None
         self.hold_q: FloatArray | None = None
         self.window = (0, 0)  # [start, end) stamps of the running trial [ns]
@@ -108,8 +106,7 @@ class EffortMixerNode(IlcNode):
             self.buf = {t: v for t, v in self.buf.items() if t >= start}
             self.last_ns = -1
             self.window = (0, 0)  # the previous phase is over, whatever its length
-            self.waiting = [None, None, None]
-            self.stale = [False] * 3
+            self.dog.reset()
             self.hold_q = None
             self.holding = None
         elif ev["event"] == "shutdown":
@@ -130,10 +127,9 @@ class EffortMixerNode(IlcNode):
         if in_trial and ns > self.last_ns:  # (subscribed in real time and on hardware only)
             # The sample now waits for every contributor that has not answered it yet
             # (the feedforward nodes usually have: they answer one sample ahead).
-            now = time.monotonic()
             slot = self.buf.get(ns)
-            self.waiting = [w if w is not None or (slot is not None and slot[k] is not None)
-                            else now for k, w in enumerate(self.waiting)]
+            self.dog.arrived(time.monotonic(), [slot is not None and slot[k] is not None
+                                                for k in range(len(SOURCES))])
             self.watchdog()
 
     def on_contribution(self, k: int, data: bytes) -> None:
@@ -145,10 +141,7 @@ class EffortMixerNode(IlcNode):
             return
         # Liveness first: while the arm is held every sample is answered by the hold, so
         # a late answer must still count as a sign of life or the hold would never end.
-        self.waiting[k] = None
-        self.answered_at[k] = time.monotonic()
-        if self.stale[k]:
-            self.stale[k] = False
+        if self.dog.answer(k, time.monotonic()):
             self.get_logger().info(f"{SOURCES[k]} is back; the arm stays held this trial")
         if ns <= self.last_ns or self.holding is not None:
             return
@@ -197,25 +190,16 @@ class EffortMixerNode(IlcNode):
     def watchdog(self) -> None:
         """Real time only: a silent contributor is a fault; the arm is held at once.
 
-        A contributor is silent when a sample of the trial has waited longer than the
-        timeout since it *arrived here* with no answer from it, while another
-        contributor has answered since: the quiet between trials marks nobody, and a
-        stall of this whole process or machine (samples and answers are then late
-        together) is not mistaken for a dead node.
+        The rule is :class:`~ilc_ros.core.safety.Watchdog`'s: a sample waited longer than
+        the timeout since it *arrived here* with no answer from a contributor, while
+        another has answered since, and this node was not stalled itself meanwhile.
         """
-        now = time.monotonic()
-        for k in range(3):
-            since = self.waiting[k]
-            silent = 0.0 if since is None else now - since
-            others = max(self.answered_at[j] for j in range(3) if j != k)
-            if not self.stale[k] and silent > self.timeout and others > since:
-                self.stale[k] = True
-                why = f"{SOURCES[k]} silent for {1e3 * silent:.1f} ms while samples flow"
-                self.events.publish(event_msg("fault", -1, source=SOURCES[k],
-                                              reason="watchdog", silent_ms=1e3 * silent,
-                                              wall_ns=time.time_ns()))
-                if self.holding is None:
-                    self._begin_hold(why)
+        for k, silent in self.dog.check(time.monotonic()):
+            why = f"{SOURCES[k]} silent for {1e3 * silent:.1f} ms while samples flow"
+            self.events.publish(event_msg("fault", -1, source=SOURCES[k], reason="watchdog",
+                                          silent_ms=1e3 * silent, wall_ns=time.time_ns()))
+            if self.holding is None:
+                self._begin_hold(why)
 
 
 def main(args: list[str] | None = None) -> None:
