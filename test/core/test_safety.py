@@ -64,6 +64,22 @@ def test_a_stall_of_the_watcher_restarts_every_wait() -> None:
     assert dog.stale == [False] * 3
 
 
+def test_after_a_stall_of_the_watcher_a_dead_one_is_still_found_and_its_wait_told() -> None:
+    dog = Watchdog(3, T)
+    dog.check(0.1)
+    dog.arrived(0.1, [True, False, True])
+    dog.answer(0, 0.15)
+    assert dog.check(0.2) == []  # stalled 100 ms: the wait starts again
+    t, found = 0.2, []
+    while not found:
+        t += 1e-3
+        dog.answer(0, t)
+        found = dog.check(t)
+    assert found[0][0] == 1
+    assert T < t - 0.2 <= T + 2e-3  # found one timeout after the restart
+    assert found[0][1] == pytest.approx(t - 0.1)  # and told since the sample arrived
+
+
 def test_without_the_stall_rule_the_same_wait_would_be_a_fault() -> None:
     # The same 85 ms wait, seen by a watcher that kept checking: a fault.
     dog = Watchdog(3, T)

@@ -60,26 +60,27 @@ def test_realtime_mode_runs_and_reports_its_timing(tmp_path: Path,
 
 def test_realtime_stall_skips_the_missed_samples_and_learns_on(
         tmp_path: Path, ros_graph: dict[str, str]) -> None:
-    # The whole composed graph stopped for 0.15 s in the middle of trial 1: the plant
+    # The whole composed graph stopped for 0.15 s early in trial 1 (it starts about
+    # 0.5 s after its memory is stored; 2 s later leaves 1.5 s for a slow handshake): the plant
     # integrates the periods it missed under the held command and publishes only the
     # current sample, the controllers answer the sample they did not see coming (no
     # watchdog fault, no hold), every sample is still scored, and the learning fills the
     # skipped samples' feedback.
     out = tmp_path / "run"
     res = run_and_kill(["--mode", "realtime", "--processes", "composed", "--config",
-                        str(PAPER), "--iterations", "2", "--duration", "3", "--out", str(out),
+                        str(PAPER), "--iterations", "2", "--duration", "4", "--out", str(out),
                         "--no-record", "--no-report"], ros_graph, out, "ilc_ros.composed",
-                       (out / "memory" / "trial_0001.npy").exists, delay=1.5, stall=0.15)
+                       (out / "memory" / "trial_0001.npy").exists, delay=2.0, stall=0.15)
     assert res.returncode == 0, res.stdout + res.stderr
     trials = json.loads((out / "summary.json").read_text())["trials"]
     assert len(trials) == 3 and all(t["status"] != "aborted" for t in trials), trials
     stalled = max(trials, key=lambda t: t["skipped_samples"])
     assert stalled["index"] == 1, trials
-    assert stalled["samples"] == 3000
+    assert stalled["samples"] == 4000
     longest = stalled["longest_stalls"][0]
-    assert 100 <= longest[1] < longest[0] <= 2999, longest  # about 150 samples skipped
+    assert 100 <= longest[1] < longest[0] <= 3999, longest  # about 150 samples skipped
     # every sample counts: the skipped ones are late
-    assert stalled["on_time_fraction"] <= 1 - stalled["skipped_samples"] / 3000
+    assert stalled["on_time_fraction"] <= 1 - stalled["skipped_samples"] / 4000
     for t in trials:
         assert np.all(np.asarray(t["rmse"]) < 0.2), t["rmse"]  # tracked through it
     log = (out / "logs" / "composed.log").read_text()

@@ -119,6 +119,7 @@ class Watchdog:
             raise IlcConfigError("safety.watchdog_timeout", timeout, "must be > 0 s")
         self.n, self.timeout = n, float(timeout)
         self.waiting: list[float | None] = [None] * n  # arrival of the oldest unanswered
+        self.clock: list[float | None] = [None] * n  # its wait, restarted after a stall
         self.answered_at = [0.0] * n
         self.stale = [False] * n
         self.checked: float | None = None
@@ -126,31 +127,41 @@ class Watchdog:
     def reset(self) -> None:
         """A new phase: nobody waits, nobody is stale."""
         self.waiting = [None] * self.n
+        self.clock = [None] * self.n
         self.stale = [False] * self.n
 
     def arrived(self, now: float, answered: list[bool]) -> None:
         """A sample arrived at ``now`` [s]; ``answered[k]``: contributor k answered it already."""
-        self.waiting = [w if w is not None or answered[k] else now
-                        for k, w in enumerate(self.waiting)]
+        for k, w in enumerate(self.waiting):
+            if w is None and not answered[k]:
+                self.waiting[k] = self.clock[k] = now
 
     def answer(self, k: int, now: float) -> bool:
         """Contributor ``k`` answered at ``now`` [s]; True if it had been stale (it is back)."""
-        self.waiting[k] = None
+        self.waiting[k] = self.clock[k] = None
         self.answered_at[k] = now
         back, self.stale[k] = self.stale[k], False
         return back
 
     def check(self, now: float) -> list[tuple[int, float]]:
-        """Contributors newly found silent at ``now`` [s], with how long [s]; marks them stale."""
+        """Contributors newly found silent at ``now`` [s]; marks them stale.
+
+        Returns
+        -------
+        list of (int, float)
+            Each contributor and how long [s] its oldest unanswered sample has waited
+            (since it arrived, a stall of the watcher included).
+        """
         if self.checked is not None and now - self.checked > self.timeout / 2:
-            self.waiting = [None if w is None else now for w in self.waiting]
+            self.clock = [None if c is None else now for c in self.clock]
         self.checked = now
         found = []
-        for k, since in enumerate(self.waiting):
+        for k, since in enumerate(self.clock):
             if since is None or self.stale[k] or now - since <= self.timeout:
                 continue
             others = max((self.answered_at[j] for j in range(self.n) if j != k), default=0.0)
             if others > since:
                 self.stale[k] = True
-                found.append((k, now - since))
+                first = self.waiting[k]
+                found.append((k, now - (since if first is None else first)))
         return found
