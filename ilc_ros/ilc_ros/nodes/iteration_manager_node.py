@@ -128,9 +128,13 @@ class IterationManagerNode(IlcNode):
         self.summary.resume_from(done)
         if self.mode == "lockstep" and k:  # the same simulated clock as an unbroken run
             for _ in range(k):
-                end = self.start_ns + self.exp.n_samples * self.exp.period_ns
-                self.start_ns = (math.ceil(end / NS) + 1) * NS
+                self.start_ns = self.next_sim_start()
         self.k = k
+
+    def next_sim_start(self) -> int:
+        """Lockstep: the next trial's start [ns], a whole second 1 s after this one's end."""
+        end = self.start_ns + self.exp.n_samples * self.exp.period_ns
+        return (math.ceil(end / NS) + 1) * NS
 
     # -- state machine --------------------------------------------------------------------
     def goto(self, state: str) -> None:
@@ -183,9 +187,8 @@ class IterationManagerNode(IlcNode):
             self.start_ns = self.hw.latest[0] + round(self.cfg["hardware"]["start_lead"] * NS)
         elif self.mode == "realtime":
             self.start_ns = time.time_ns() + round(self.cfg["graph"]["realtime_lead"] * NS)
-        else:  # a fresh whole second of simulated time, 1 s after the previous trial
-            end = self.start_ns + self.exp.n_samples * self.exp.period_ns
-            self.start_ns = (math.ceil(end / NS) + 1) * NS
+        else:
+            self.start_ns = self.next_sim_start()
         self.ref_msg.header.stamp = ns_time(self.start_ns)
         self.publish_phase(self.ref_msg, self.memory)
         self.ready.clear()
