@@ -83,6 +83,7 @@ def baseline(duration: float, priority: int = 20) -> dict:
     import os
 
     from ilc_ros.core.timing import TickStats
+    from ilc_ros.nodes._common import POLL_GUARD
 
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
@@ -94,14 +95,12 @@ def baseline(duration: float, priority: int = 20) -> dict:
     due, i = time.perf_counter() + period, -1
     while i < n - 1:
         while (rem := due - time.perf_counter()) > 0:
-            if rem > 5e-4:
-                time.sleep(rem - 5e-4)
+            if rem > POLL_GUARD:
+                time.sleep(rem - POLL_GUARD)
         now = time.perf_counter()
         if i >= 0:
             stats.tick(i * period_ns)
-        missed = max(min(int((now - due) / period), n - 2 - i), 0)
-        if missed:
-            stats.skipped(i + missed + 1, missed)
+        missed = stats.catch_up(now - due, i, n)
         i += missed + 1
         stats.published(i * period_ns, now)
         stats.answer(i * period_ns, now)

@@ -1,7 +1,9 @@
 """Messages <-> arrays. The only place that knows field layouts; no control math here.
 
-Numeric sequences are moved as ``array.array('d')`` buffers, which rclpy stores without
-a per-element copy, so a node's per-sample cost stays small.
+The per-sample messages (JointState, the Float64MultiArray command) are read from and
+written as their CDR bytes (``raw=True`` subscriptions, ``publish(bytes)``); elsewhere
+numeric sequences are moved as ``array.array('d')`` buffers, which rclpy stores without
+a per-element copy.
 """
 
 from __future__ import annotations

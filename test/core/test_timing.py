@@ -67,3 +67,12 @@ def test_too_few_samples_report_nothing() -> None:
 def test_a_period_must_be_positive() -> None:
     with pytest.raises(IlcValueError, match="period_ns"):
         TickStats(0)
+
+
+def test_catch_up_skips_whole_late_periods_short_of_the_last_sample() -> None:
+    s = TickStats(P_NS)
+    assert s.catch_up(0.9e-3, 10, 100) == 0  # late, but within the period
+    assert s.catch_up(2.5e-3, 10, 100) == 2  # samples 11, 12 skipped: 13 published
+    assert s.catch_up(0.5, 95, 100) == 3  # 96..98 skipped; the last, 99, still published
+    assert s.catch_up(0.5, 98, 100) == 0  # the next is the last
+    assert s.skips == [(13, 2), (99, 3)]

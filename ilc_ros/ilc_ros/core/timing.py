@@ -63,6 +63,18 @@ class TickStats:
         """The loop skipped ``missed`` (> 0) samples, reaching sample index ``reached``."""
         self.skips.append((reached, missed))
 
+    def catch_up(self, late: float, i: int, n: int) -> int:
+        """Samples a tick ``late`` [s] after its due time skips, after sample ``i`` of ``n``.
+
+        The whole periods it is late by, short of the trial's last sample (which is always
+        published); a skip is recorded with :meth:`skipped`. The loop's next tick is then
+        due ``missed + 1`` periods after this one's due time, on the same grid.
+        """
+        missed = max(min(int(late / self.period), n - 2 - i), 0)
+        if missed:
+            self.skipped(i + missed + 1, missed)
+        return missed
+
     def report(self) -> dict[str, object]:
         """The trial's figures; empty before three samples went out.
 

@@ -77,9 +77,9 @@ class FeedforwardPacer:
     when the plant resends it (its first answer went out before the mixer had matched).
     A sample further ahead than the one answered (the real-time plant skips the samples
     a stall made it miss, or a trial's first samples were lost) is answered itself as
-    well. A stamp not newer than the last
-    one seen (a repeat, a stamp going backwards, a malformed message's) asks for
-    nothing: a bad stream cannot make it publish more than two answers a message.
+    well. A stamp not newer than the last one seen (a repeat, a stamp going backwards, a
+    malformed message's) asks for nothing: a bad stream cannot make it publish more than
+    two answers a message.
 
     Parameters
     ----------

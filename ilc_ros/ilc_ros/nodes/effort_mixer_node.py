@@ -51,7 +51,6 @@ class EffortMixerNode(IlcNode):
         s = self.cfg["safety"]
         self.limit = np.asarray(self.cfg["robot"]["effort_limit"])
         self.hold_kp, self.hold_kd = np.asarray(s["hold_kp"]), np.asarray(s["hold_kd"])
-        self.timeout = float(s["watchdog_timeout"])
         self.realtime = self.mode != "lockstep"
         self.jmap = JointMap(self.joints)
         self.guard = self.state_guard(self.model)
@@ -63,7 +62,7 @@ class EffortMixerNode(IlcNode):
         self.cmd = CommandWriter(len(self.joints))
         self.buf: dict[int, list[FloatArray | None]] = {}
         self.last_ns = -1
-        self.dog = Watchdog(len(SOURCES), self.timeout)
+        self.dog = Watchdog(len(SOURCES), float(s["watchdog_timeout"]))
         self.state: tuple[int, FloatArray, FloatArray] | None = None
         self.hold_q: FloatArray | None = None
         self.window = (0, 0)  # [start, end) stamps of the running trial [ns]

@@ -231,11 +231,8 @@ class SimPlantNode(IlcNode):
         # those samples were never read, as on a hardware loop that overran. Publishing
         # them all back to back (as this loop did) had the controllers answer samples
         # already obsolete, which kept them late for another 0.4x the stall.
-        missed = max(min(int((time.perf_counter() - due) / period), self.n_samples - 2 - self.i),
-                     0)
+        missed = self.timing.catch_up(time.perf_counter() - due, self.i, self.n_samples)
         self.deadline = due + (missed + 1) * period
-        if missed:
-            self.timing.skipped(self.i + missed + 1, missed)
         for _ in range(missed):
             if not self.integrate(tau):
                 return
