@@ -2,9 +2,15 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcValueError
-from ilc_ros.core.timing import TickStats
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.plant import Plant
+from ilc_ros.core.timing import HoldStepper, TickStats
 
 P_NS = 1_000_000  # 1 kHz
 
@@ -76,3 +82,110 @@ def test_catch_up_skips_whole_late_periods_short_of_the_last_sample() -> None:
     assert s.catch_up(0.5, 95, 100) == 3  # 96..98 skipped; the last, 99, still published
     assert s.catch_up(0.5, 98, 100) == 0  # the next is the last
     assert s.skips == [(13, 2), (99, 3)]
+
+
+# -- HoldStepper: the real-time plant's stepping rule ------------------------------------------
+class _Tally:
+    """A plant whose position counts the commands applied: q += tau each period."""
+
+    def __init__(self, n: int = 2) -> None:
+        self.q = np.zeros(n)
+        self.applied: list[float] = []
+
+    def step(self, tau: np.ndarray) -> None:
+        self.applied.append(float(tau[0]))
+        self.q = self.q + tau
+
+
+def _noisy_plant(paper_config: Callable[..., dict[str, Any]]) -> tuple[Plant, Experiment]:
+    exp = Experiment(paper_config("plant.sensor_noise=1e-4", "plant.velocity_noise=1e-3",
+                                  "plant.noise_torque_std=[0.01, 0.01, 0.01, 0.01]"), 0.2)
+    plant = exp.make_plant()
+    plant.reset(exp.ref.q[0], exp.ref.qd[0], 0)
+    return plant, exp
+
+
+@pytest.mark.parametrize("order", ["command first", "answer first"])
+def test_integrating_ahead_is_integrating_at_the_tick(
+        paper_config: Callable[..., dict[str, Any]], order: str) -> None:
+    """The same readings and true positions whenever the period is integrated."""
+    runs = []
+    for how in ("no answer", order):
+        plant, exp = _noisy_plant(paper_config)
+        pd = exp.make_pd()
+        n = exp.n_samples
+        st = HoldStepper(plant, 0, P_NS, n)
+        readings = []
+        i: int | None = 0
+        while i is not None:
+            q_m, v_m = plant.measure()  # as the node reads before it publishes
+            readings.append(q_m)
+            st.sampled(i, i * 1e-3)
+            tau = pd.command(exp.ref.q[i], exp.ref.qd[i], q_m, v_m, i * 1e-3)
+            ahead_before = st.ahead
+            if how == "command first":
+                st.command(tau)
+                st.answer(st.stamp(i), i * 1e-3 + 2e-4)
+            elif how == "answer first":
+                st.answer(st.stamp(i), i * 1e-3 + 2e-4)
+                st.command(tau)
+            else:
+                st.command(tau)
+            assert not ahead_before
+            assert st.ahead == (how != "no answer" and i < n - 1)
+            nxt = st.tick(0.0)
+            i = None if nxt is None else nxt[0]
+        runs.append((np.array(readings), st.true_q.copy()))
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    np.testing.assert_array_equal(runs[0][1], runs[1][1])
+    assert not np.isnan(runs[1][1]).any()
+
+
+def test_a_late_command_does_not_take_the_period_of_the_on_time_one() -> None:
+    plant = _Tally()
+    st = HoldStepper(plant, 0, P_NS, 10)
+    st.sampled(0, 0.0)
+    st.tick(0.0)  # no command for sample 0: the period runs under zeros
+    st.sampled(1, 1e-3)
+    st.command(np.full(2, 7.0))  # sample 0's command, after sample 1 went out
+    st.answer(st.stamp(0), 1.1e-3)
+    assert not st.ahead
+    st.command(np.full(2, 3.0))  # sample 1's, on time
+    st.answer(st.stamp(1), 1.3e-3)
+    assert st.ahead
+    assert plant.applied == [0.0, 3.0]
+    assert st.tick(0.0) == (2, 0) and plant.applied == [0.0, 3.0]
+
+
+def test_a_late_tick_integrates_the_missed_periods_under_the_held_command() -> None:
+    plant = _Tally()
+    st = HoldStepper(plant, 0, P_NS, 20)
+    st.sampled(0, 0.0)
+    st.command(np.full(2, 1.0))
+    st.answer(0, 2e-4)  # integrated ahead: sample 1's state is ready
+    assert st.tick(3.5e-3) == (4, 3)  # 3 whole periods late: samples 1..3 skipped
+    assert plant.applied == [1.0] * 4
+    np.testing.assert_array_equal(st.true_q[:4, 0], [0.0, 1.0, 2.0, 3.0])
+    assert np.isnan(st.true_q[4:]).all()  # sample 4 is filled when it is published
+    st.sampled(4, 4.6e-3)
+    assert st.true_q[4, 0] == 4.0
+    assert st.stats.skips == [(4, 3)]
+
+
+def test_the_last_sample_ends_the_trial_without_another_period() -> None:
+    plant = _Tally()
+    st = HoldStepper(plant, 0, P_NS, 2)
+    st.sampled(0, 0.0)
+    st.command(np.ones(2))
+    st.answer(0, 1e-4)
+    assert st.tick(50e-3) == (1, 0)  # never skips past the trial's last sample
+    st.sampled(1, 0.051)
+    st.command(np.ones(2))
+    st.answer(st.stamp(1), 0.0511)
+    assert not st.ahead  # nothing after the last sample
+    assert st.tick(0.0) is None and plant.applied == [1.0]
+
+
+def test_a_trial_needs_two_samples() -> None:
+    with pytest.raises(IlcValueError, match="at least 2 samples"):
+        HoldStepper(_Tally(), 0, P_NS, 1)

@@ -1,17 +1,21 @@
-"""Timing of a real-time trial: did each sample's command arrive in time, how regular the loop.
+"""A real-time trial: the plant's stepping rule, and whether each command came in time.
 
-Pure bookkeeping with wall times [s] from one monotonic clock (``time.perf_counter``) and
-sample stamps [ns]; the real-time plant node feeds it, ``scripts/bench_graph.py`` prints
-what it reports.
+:class:`TickStats` is pure bookkeeping with wall times [s] from one monotonic clock
+(``time.perf_counter``) and sample stamps [ns]; :class:`HoldStepper` is the rule by which
+the real-time plant node advances its plant on the 1/rate grid. ``scripts/bench_graph.py``
+prints what the stats report.
 """
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
+from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcValueError
 
-__all__ = ["TickStats"]
+__all__ = ["HoldStepper", "SteppedPlant", "TickStats"]
 
 
 class TickStats:
@@ -105,3 +109,124 @@ class TickStats:
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
                                    sorted(self.skips, key=lambda x: -x[1])[:10]]}
+
+
+class SteppedPlant(Protocol):
+    """What :class:`HoldStepper` needs of a plant (:class:`ilc_ros.core.plant.Plant`)."""
+
+    q: FloatArray
+
+    def step(self, tau: FloatArray) -> None:
+        """Integrate one period under ``tau`` (n,) [N·m]."""
+
+
+class HoldStepper:
+    """How the real-time plant advances one trial on its 1/rate grid (zero-order hold).
+
+    Sample ``i`` is read and published at tick ``i``. The period from sample ``i`` to
+    ``i + 1`` is integrated under the latest command, either as soon as the command that
+    answers sample ``i`` is in (its values, and its stamp on the confirming topic, in
+    either order), or at tick ``i + 1`` with whatever command is held then. Both give the
+    same trajectory; integrating ahead only takes the integration (35-50 µs here) off the
+    tick, which then publishes that much sooner and leaves the next answer that much
+    longer. A tick late by whole periods integrates those periods too, under the held
+    command, and the samples in them are skipped (:meth:`TickStats.catch_up`).
+
+    Parameters
+    ----------
+    plant : SteppedPlant
+        Reset to the trial's initial state; stepped here only.
+    start_ns, period_ns : int
+        Stamp of sample 0 and the grid period [ns].
+    n_samples : int
+        Samples in the trial, >= 2.
+
+    Attributes
+    ----------
+    stats : TickStats
+        The trial's timing.
+    true_q : (n_samples, n) ndarray [rad]
+        The plant's true positions, sample by sample (NaN until reached).
+    i : int
+        Index of the sample published last (-1 before sample 0).
+    """
+
+    def __init__(self, plant: SteppedPlant, start_ns: int, period_ns: int,
+                 n_samples: int) -> None:
+        if n_samples < 2:
+            raise IlcValueError(f"a trial needs at least 2 samples, got {n_samples}")
+        self.plant, self.start_ns, self.period_ns, self.n = plant, start_ns, period_ns, n_samples
+        self.stats = TickStats(period_ns)
+        self.true_q = np.full((n_samples, plant.q.shape[0]), np.nan)
+        self.tau: FloatArray = np.zeros(plant.q.shape[0])
+        self.i = -1
+        self.fresh = False  # a command came after sample i was published
+        self.ahead = False  # the period after sample i is integrated already
+
+    def stamp(self, i: int) -> int:
+        """Stamp [ns] of sample ``i``."""
+        return self.start_ns + i * self.period_ns
+
+    def sampled(self, i: int, wall: float) -> None:
+        """Sample ``i`` (the plant's current state) was published at ``wall`` [s]."""
+        self.i, self.fresh, self.ahead = i, False, False
+        self.true_q[i] = self.plant.q
+        self.stats.published(self.stamp(i), wall)
+
+    def command(self, tau: FloatArray) -> None:
+        """A command ``tau`` (n,) [N·m] arrived; it is held from the next integration on.
+
+        Raises
+        ------
+        IlcError
+            From the plant, if integrating ahead fails.
+        """
+        self.tau, self.fresh = tau, True
+        self._integrate_ahead()
+
+    def answer(self, ns: int, wall: float) -> None:
+        """The command for sample ``ns`` [ns] was confirmed at ``wall`` [s] (stamped topic).
+
+        Raises
+        ------
+        IlcError
+            From the plant, if integrating ahead fails.
+        """
+        self.stats.answer(ns, wall)
+        self._integrate_ahead()
+
+    def _integrate_ahead(self) -> None:
+        # Only for the command answering the sample just published: an older command
+        # arriving late must not take the period the on-time one is still due for.
+        if self.fresh and not self.ahead and 0 <= self.i < self.n - 1 \
+                and self.stamp(self.i) in self.stats.answered:
+            self.plant.step(self.tau)
+            self.ahead = True
+
+    def tick(self, late: float) -> tuple[int, int] | None:
+        """The tick after sample ``i``, ``late`` [s] after its due time.
+
+        Returns
+        -------
+        (int, int) or None
+            The index of the sample to publish now and the periods skipped to reach it
+            (the next tick is due ``skipped + 1`` periods after this one's due time); None
+            when sample ``i`` was the trial's last.
+
+        Raises
+        ------
+        IlcError
+            From the plant; the samples integrated so far stay in :attr:`true_q`.
+        """
+        self.stats.tick(self.stamp(self.i))
+        if self.i >= self.n - 1:
+            return None
+        missed = self.stats.catch_up(late, self.i, self.n)
+        if not self.ahead:
+            self.plant.step(self.tau)
+        for _ in range(missed):
+            self.i += 1
+            self.true_q[self.i] = self.plant.q
+            self.plant.step(self.tau)
+        self.ahead = False
+        return self.i + 1, missed

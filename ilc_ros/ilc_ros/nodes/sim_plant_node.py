@@ -5,12 +5,13 @@ lockstep
     sample ``i`` has arrived (the mixer sends exactly one per sample); no command
     within ``graph.step_timeout`` is a fatal error.
 realtime
-    A 1 kHz wall-clock loop: each tick integrates the last period with the latest
-    command (zero-order hold) and publishes the next sample; it measures how many
-    commands arrived in time and the period jitter. A tick late by whole periods (a
-    stall of the process or the machine) integrates the periods it missed under the held
-    command and publishes only the current sample: the arm moved on meanwhile, and the
-    missed samples count as late.
+    A 1 kHz wall-clock loop: each tick publishes the next sample, the last period
+    integrated under the latest command (zero-order hold; ahead of the tick once the
+    command for the sample is in). It measures how many commands arrived in time and the
+    period jitter. A tick late by whole periods (a stall of the process or the machine)
+    integrates the periods it missed under the held command and publishes only the
+    current sample: the arm moved on meanwhile, and the missed samples count as late.
+    The rule is :class:`ilc_ros.core.timing.HoldStepper`.
 
 The reset service ``/sim_plant/reset`` (std_srvs/Trigger) puts the arm at the trial's
 q_d(0), q̇_d(0) (assumption A2). At a trial's end ``/sim/true_trajectory`` carries the true
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import gc
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -48,7 +50,7 @@ from ilc_ros.conversions import (
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
 from ilc_ros.core.experiment import build_model, build_plant
-from ilc_ros.core.timing import TickStats
+from ilc_ros.core.timing import HoldStepper
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 
 
@@ -72,10 +74,9 @@ class SimPlantNode(IlcNode):
         self.n_samples = 0
         self.i = -1  # sample published last; -1 when no trial runs
         self.waiting_since: float | None = None
-        self.latest_cmd: FloatArray | None = None
         self.deadline: float | None = None
+        self.rt: HoldStepper | None = None
         self.absurd = 10.0 * np.asarray(self.cfg["robot"]["effort_limit"], dtype=np.float64)
-        self.timing = TickStats(self.period_ns)
         self.true_q = np.zeros((0, len(self.joints)))
         self.js_out = JointStateWriter(self.joints)
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
@@ -123,7 +124,7 @@ class SimPlantNode(IlcNode):
             return resp
         self.trial, self.start_ns, self.n_samples = int(ev["trial"]), start, ref.q.shape[0]
         self.plant.reset(ref.q[0], ref.qd[0], self.trial)
-        self.i, self.latest_cmd, self.waiting_since = -1, None, None
+        self.i, self.waiting_since = -1, None
         resp.success, resp.message = True, f"trial {self.trial} reset at q_d(0)"
         return resp
 
@@ -131,11 +132,12 @@ class SimPlantNode(IlcNode):
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.resent = 0
         self.events.publish(event_msg("started", self.trial))
-        self.timing = TickStats(self.period_ns)
         self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
             self.publish_sample(0)
         else:
+            self.rt = HoldStepper(self.plant, self.start_ns, self.period_ns, self.n_samples)
+            self.true_q = self.rt.true_q
             lead = (self.start_ns - time.time_ns()) * 1e-9
             self.deadline = time.perf_counter() + max(lead, 0.0)
             # A full collection can stall the 1 kHz loop for milliseconds; collect
@@ -149,14 +151,14 @@ class SimPlantNode(IlcNode):
         q_m, v_m = p.measure()
         # /joint_states first: it starts the critical path.
         self.js_pub.publish(self.js_out.state(ns, q_m, v_m, p.last_effort))
-        self.true_q[i] = p.q
         self.i = i
-        if self.mode == "lockstep":  # (in real time the clock is the wall clock)
-            self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
-            self.clock_pub.publish(self.clock)
-            self.waiting_since = time.monotonic()
-        else:
-            self.timing.published(ns, time.perf_counter())
+        if self.rt is not None:
+            self.rt.sampled(i, time.perf_counter())
+            return
+        self.true_q[i] = p.q  # lockstep: the simulated clock (in real time: the wall clock)
+        self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
+        self.clock_pub.publish(self.clock)
+        self.waiting_since = time.monotonic()
 
     def on_command(self, data: bytes) -> None:
         # Non-finite, wrong-length and absurd (beyond 10x the effort limit: no mixer sends
@@ -169,7 +171,7 @@ class SimPlantNode(IlcNode):
             self.reject(topics.COMMANDS, exc)
             return
         if self.mode != "lockstep":
-            self.latest_cmd = tau
+            self.realtime(lambda rt: rt.command(tau))
             return
         if self.waiting_since is None:
             return  # a command for no pending sample (e.g. between trials)
@@ -177,24 +179,32 @@ class SimPlantNode(IlcNode):
         self.step(tau)
 
     def on_total(self, data: bytes) -> None:
-        if self.mode != "lockstep" and self.i >= 0:
-            try:
-                self.timing.answer(cdr_stamp_ns(data), time.perf_counter())
-            except IlcError:
-                pass  # (the mixer's own topic: a stampless message is not an answer)
+        wall = time.perf_counter()
+        try:
+            ns = cdr_stamp_ns(data)
+        except IlcError:
+            return  # (the mixer's own topic: a stampless message is not an answer)
+        self.realtime(lambda rt: rt.answer(ns, wall))
 
-    def integrate(self, tau: FloatArray) -> bool:
-        """One period under ``tau`` (n,) [N·m]; False (and a fatal exit) if the plant fails."""
+    def realtime(self, action: Callable[[HoldStepper], None]) -> None:
+        """Apply ``action`` to the running real-time trial; a plant failure is fatal."""
+        if self.rt is None:
+            return
+        try:
+            action(self.rt)
+        except IlcError as exc:
+            self.plant_failed(exc)
+
+    def plant_failed(self, exc: IlcError) -> None:
+        self.get_logger().fatal(f"trial {self.trial} sample {self.i}: {exc}")
+        self.finish(1)
+
+    def step(self, tau: FloatArray) -> None:
+        """Lockstep: one period under ``tau`` (n,) [N·m], then the next sample."""
         try:
             self.plant.step(tau)
         except IlcError as exc:
-            self.get_logger().fatal(f"trial {self.trial} sample {self.i}: {exc}")
-            self.finish(1)
-            return False
-        return True
-
-    def step(self, tau: FloatArray) -> None:
-        if not self.integrate(tau):
+            self.plant_failed(exc)
             return
         if self.i + 1 < self.n_samples:
             self.publish_sample(self.i + 1)
@@ -204,8 +214,8 @@ class SimPlantNode(IlcNode):
     def end_trial(self, status: str) -> None:
         if self.i < 0:
             return
-        stats = self.timing.report() if self.mode == "realtime" else {}
-        self.i, self.deadline, self.waiting_since = -1, None, None
+        stats = self.rt.stats.report() if self.rt is not None else {}
+        self.i, self.deadline, self.waiting_since, self.rt = -1, None, None, None
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.
         self.traj_pub.publish(feedforward_msg(self.true_q))
@@ -218,27 +228,27 @@ class SimPlantNode(IlcNode):
         return self.deadline
 
     def on_deadline(self) -> None:
-        if self.deadline is None:
+        if self.deadline is None or self.rt is None:
             return
         period, due = self.period_ns * 1e-9, self.deadline
         if self.i < 0:
             self.deadline = due + period
             self.publish_sample(0)
             return
-        self.timing.tick(self.start_ns + self.i * self.period_ns)
-        tau = self.latest_cmd if self.latest_cmd is not None else np.zeros(len(self.joints))
         # Late by whole periods: the arm moved on under the held command meanwhile, and
         # those samples were never read, as on a hardware loop that overran. Publishing
         # them all back to back (as this loop did) had the controllers answer samples
         # already obsolete, which kept them late for another 0.4x the stall.
-        missed = self.timing.catch_up(time.perf_counter() - due, self.i, self.n_samples)
-        self.deadline = due + (missed + 1) * period
-        for _ in range(missed):
-            if not self.integrate(tau):
-                return
-            self.i += 1
-            self.true_q[self.i] = self.plant.q
-        self.step(tau)
+        try:
+            nxt = self.rt.tick(time.perf_counter() - due)
+        except IlcError as exc:
+            self.plant_failed(exc)
+            return
+        if nxt is None:
+            self.end_trial("done")
+            return
+        self.deadline = due + (nxt[1] + 1) * period
+        self.publish_sample(nxt[0])
 
     def check_timeout(self) -> None:
         since = self.waiting_since
