@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ilc_ros.core.experiment import Experiment, TrialData
-from ilc_ros.core.learning import MonitorDecision
+from ilc_ros.core.learning import MemoryBook
 from ilc_ros.summary import RunSummary, save_memory
 
 __all__ = ["OfflineResult", "run_offline"]
@@ -67,26 +67,15 @@ def run_offline(
     envelope = exp.make_envelope()
     summary = RunSummary(out_dir, "offline", cfg, duration=exp.duration,
                          iterations=n_iter) if out_dir else None
-    memory = exp.zero_memory()
-    best_memory = memory
+    book = MemoryBook(monitor, exp.zero_memory())
     result = OfflineResult()
     for k in range(n_iter + 1):
         t0 = time.perf_counter()
         if out_dir is not None:
-            save_memory(out_dir, k, memory)
-        data = exp.run_trial(memory, k, plant, pd, envelope)
-        if data.aborted is not None:
-            # Never learn from, nor judge the law by, a trial the envelope cut short: the
-            # memory stays exactly as it was.
-            decision = MonitorDecision("aborted", learn=False)
-        else:
-            decision = monitor.observe(k, data.rmse)
-        if monitor.best_trial == k:
-            best_memory = memory
-        if decision.learn:
-            memory = law.update(memory, data.tau_fb)
-        elif decision.use_best:
-            memory = best_memory
+            save_memory(out_dir, k, book.memory)
+        data = exp.run_trial(book.memory, k, plant, pd, envelope)
+        decision = book.judge(k, data.rmse, aborted=data.aborted is not None)
+        book.advance(law.update(book.memory, data.tau_fb) if decision.learn else None)
         dt = time.perf_counter() - t0
         result.rmse.append(data.rmse)
         result.status.append(decision.status)

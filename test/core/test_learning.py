@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
 from ilc_ros.core.filters import QFilter
-from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, RobustLaw
+from ilc_ros.core.learning import LearningLaw, LearningMonitor, MemoryBook, PaperLaw, RobustLaw
 
 N, NJ = 2000, 4
 
@@ -185,3 +185,56 @@ def test_monitor_bad_parameters(kwargs: dict[str, object], key: str) -> None:
     with pytest.raises(IlcConfigError) as info:
         LearningMonitor(**kwargs)  # type: ignore[arg-type]
     assert info.value.key == key
+
+
+# -- MemoryBook: which memory each trial plays ------------------------------------------------
+def _book(action: str = "rollback") -> MemoryBook:
+    return MemoryBook(LearningMonitor(action, tolerance=0.1), np.zeros((3, 2)))
+
+
+def test_book_plays_the_update_while_learning() -> None:
+    book = _book()
+    assert book.judge(0, np.ones(2)).learn
+    assert book.advance(np.full((3, 2), 1.0)) is book.memory
+    np.testing.assert_array_equal(book.memory, 1.0)
+
+
+def test_book_replays_the_memory_of_an_aborted_trial_and_judges_nothing() -> None:
+    book = _book()
+    book.judge(0, np.ones(2))
+    book.advance(np.full((3, 2), 1.0))
+    before = book.memory
+    d = book.judge(1, np.full(2, 50.0), aborted=True)  # an RMSE that would trip the monitor
+    assert (d.status, d.learn) == ("aborted", False)
+    assert book.advance(None) is before
+    assert book.monitor.history == [pytest.approx(np.ones(2))] and not book.monitor.frozen
+
+
+def test_book_rollback_restores_the_best_trials_memory() -> None:
+    book = _book()
+    book.judge(0, np.ones(2))
+    book.advance(np.full((3, 2), 1.0))
+    book.judge(1, np.full(2, 0.5))  # the best trial: it played memory 1.0
+    book.advance(np.full((3, 2), 2.0))
+    d = book.judge(2, np.full(2, 0.9))  # grew beyond 10 %: roll back
+    assert d.use_best and not d.learn
+    np.testing.assert_array_equal(book.advance(np.full((3, 2), 3.0)), 1.0)
+
+
+def test_book_stop_keeps_the_memory_and_ignores_the_update() -> None:
+    book = _book("stop")
+    book.judge(0, np.ones(2))
+    book.advance(np.full((3, 2), 1.0))
+    assert book.judge(1, np.full(2, 2.0)).status == "stopped"
+    np.testing.assert_array_equal(book.advance(np.full((3, 2), 9.0)), 1.0)
+
+
+def test_book_misuse_raises() -> None:
+    book = _book()
+    with pytest.raises(IlcValueError, match="before a trial was judged"):
+        book.advance(None)
+    book.judge(0, np.ones(2))
+    with pytest.raises(IlcValueError, match="no update came"):
+        book.advance(None)
+    with pytest.raises(IlcShapeError, match=r"\(4, 2\)"):
+        book.advance(np.zeros((4, 2)))

@@ -116,9 +116,11 @@ def test_fuzzed_topics_change_nothing_finite(tmp_path: Path,
                           "--iterations", "0", "--duration", "30", "--out", str(out),
                           "--no-record", "--domain-id", ros_graph["ROS_DOMAIN_ID"],
                           # Under this load on 2 cores a process can be descheduled for
-                          # tens of ms while the others answer: the 15 ms watchdog rightly
-                          # aborts such a trial. This test is about bad input, not stalls.
-                          "--set", "safety.watchdog_timeout=0.1"],
+                          # tens of ms while the others answer (the fuzzers' bursts share
+                          # the nodes' SCHED_FIFO priority; a 100.7 ms silence was seen):
+                          # the 15 ms watchdog rightly aborts such a trial. This test is
+                          # about bad input, not stalls.
+                          "--set", "safety.watchdog_timeout=0.5"],
                          env=ros_graph)
         for p in fuzzers.values():
             p.wait(timeout=90)

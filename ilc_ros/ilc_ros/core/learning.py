@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray, as_vector, check_finite
-from ilc_ros.core.errors import IlcConfigError, IlcShapeError
+from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
 from ilc_ros.core.filters import QFilter
 
 __all__ = [
+    "MemoryBook",
     "LAWS",
     "MONITOR_ACTIONS",
     "LearningLaw",
@@ -192,3 +193,70 @@ class LearningMonitor:
         if self.action == "stop":
             return MonitorDecision("stopped" if self.frozen else "skipped", learn=False)
         return MonitorDecision("rolled_back", learn=False, use_best=True)
+
+
+class MemoryBook:
+    """Which ILC memory each trial plays: the monitor's verdict applied to the law's update.
+
+    The one rule the offline runner and the iteration manager node share, so that both
+    play the same memories: a trial is judged (:meth:`judge`), then the next trial's
+    memory is settled (:meth:`advance`). A trial cut short (an envelope abort, a dead
+    contributor) is neither learned from nor judged: its memory plays again.
+
+    Parameters
+    ----------
+    monitor : LearningMonitor
+    memory : (N, n) ndarray [N·m]
+        The first trial's memory (zeros for a fresh run).
+
+    Attributes
+    ----------
+    memory : (N, n) ndarray [N·m]
+        The memory the current trial plays.
+    best : (N, n) ndarray [N·m]
+        The memory of the monitor's best trial so far (what a rollback restores).
+    """
+
+    def __init__(self, monitor: LearningMonitor, memory: FloatArray) -> None:
+        self.monitor = monitor
+        self.memory = self.best = memory
+        self.decision: MonitorDecision | None = None
+
+    def judge(self, trial: int, rmse: FloatArray, aborted: bool = False) -> MonitorDecision:
+        """Trial ``trial`` played :attr:`memory` and scored ``rmse`` (n,) [rad]."""
+        self.decision = MonitorDecision("aborted", learn=False) if aborted \
+            else self.monitor.observe(trial, rmse)
+        if self.monitor.best_trial == trial:
+            self.best = self.memory
+        return self.decision
+
+    def advance(self, update: FloatArray | None) -> FloatArray:
+        """Settle and return the next trial's memory.
+
+        Parameters
+        ----------
+        update : (N, n) ndarray [N·m] or None
+            The law's update from the trial judged last; needed only when the decision
+            lets it learn (``decision.learn``).
+
+        Raises
+        ------
+        IlcValueError
+            Before a :meth:`judge`, or without the ``update`` a learning decision needs.
+        IlcShapeError
+            If ``update`` is not shaped like the memory.
+        """
+        d = self.decision
+        if d is None:
+            raise IlcValueError("MemoryBook.advance before a trial was judged")
+        if d.learn:
+            if update is None:
+                raise IlcValueError(f"trial judged '{d.status}' learns, but no update came")
+            if np.shape(update) != self.memory.shape:
+                raise IlcShapeError(f"update of shape {np.shape(update)}, "
+                                    f"memory {self.memory.shape}")
+            self.memory = update
+        elif d.use_best:
+            self.memory = self.best
+        self.decision = None
+        return self.memory

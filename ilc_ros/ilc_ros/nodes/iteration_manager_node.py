@@ -36,7 +36,7 @@ from ilc_ros.conversions import (
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.learning import MonitorDecision
+from ilc_ros.core.learning import MemoryBook
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._hardware import HardwarePhase
@@ -66,20 +66,17 @@ class IterationManagerNode(IlcNode):
         self.cfg["config_dir"] = str(Path.cwd())
         self.exp = Experiment(self.cfg)
         self.iterations = int(self.cfg["trial"]["iterations"])
-        self.monitor = self.exp.make_monitor()
+        self.book = MemoryBook(self.exp.make_monitor(), self.exp.zero_memory())
         self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
                                   iterations=self.iterations)
         self.ref_msg = reference_msg(self.exp.knots, self.joints, 0)
-        self.memory = self.exp.zero_memory()
-        self.best_memory = self.memory
-        self.learned: np.ndarray | None = None
         self.k = 0
         self.state = "idle"
         self.since = time.monotonic()
         self.last_send = 0.0
         self.ready: set[str] = set()
         self.start_ns = 0
-        self.q = np.full_like(self.memory, np.nan)
+        self.q = np.full_like(self.book.memory, np.nan)
         self.t_wall = 0.0
         self.rt_stats: dict[str, object] = {}
         self.guard = self.state_guard(self.exp.model)
@@ -104,7 +101,7 @@ class IterationManagerNode(IlcNode):
         if resume:
             self.resume()
         else:
-            save_memory(self.out, 0, self.memory)
+            save_memory(self.out, 0, self.book.memory)
         self.get_logger().info(f"{self.iterations + 1} trials of {self.exp.duration:g} s; "
                                f"run directory {self.out}; starting at trial {self.k}")
 
@@ -119,12 +116,14 @@ class IterationManagerNode(IlcNode):
         except (OSError, ValueError, KeyError) as exc:
             raise IlcConfigError("manager.resume", str(self.out), f"no run to resume: {exc}") \
                 from exc
+        monitor = self.book.monitor
         for t in done:
             if t["status"] != "aborted":  # as in the run: aborted trials are not judged
-                self.monitor.observe(int(t["index"]), np.asarray(t["rmse"]))
-        self.memory = load_memory(self.out, k) if k else self.memory
-        if self.monitor.best_trial >= 0:
-            self.best_memory = load_memory(self.out, self.monitor.best_trial)
+                monitor.observe(int(t["index"]), np.asarray(t["rmse"]))
+        if k:
+            self.book.memory = load_memory(self.out, k)
+        if monitor.best_trial >= 0:
+            self.book.best = load_memory(self.out, monitor.best_trial)
         self.summary.resume_from(done)
         if self.mode == "lockstep" and k:  # the same simulated clock as an unbroken run
             for _ in range(k):
@@ -190,11 +189,10 @@ class IterationManagerNode(IlcNode):
         else:
             self.start_ns = self.next_sim_start()
         self.ref_msg.header.stamp = ns_time(self.start_ns)
-        self.publish_phase(self.ref_msg, self.memory)
+        self.publish_phase(self.ref_msg, self.book.memory)
         self.ready.clear()
         self.q[:] = np.nan
         self.plant_done = self.got_truth = self.plant_started = False
-        self.learned = None
         self.goto("preparing")
 
     def publish_phase(self, ref: JointTrajectory, memory: np.ndarray) -> None:
@@ -217,7 +215,7 @@ class IterationManagerNode(IlcNode):
         self.start_ns = self.hw.latest[0] + round(  # type: ignore[index]
             self.cfg["hardware"]["start_lead"] * NS)
         self.publish_phase(reference_msg(knots, self.joints, self.start_ns),
-                           self.hw.homing_feedforward(self.memory[0]))
+                           self.hw.homing_feedforward(self.book.memory[0]))
         self.ready.clear()
         self.goto("preparing")
 
@@ -321,22 +319,18 @@ class IterationManagerNode(IlcNode):
             self.fail(f"trial {self.k}: no samples were received")
             return
         extra: dict[str, object] = dict(self.rt_stats)
-        if self.abort_reason is not None:  # never learned from, nor judged
-            self.decision = MonitorDecision("aborted", learn=False)
+        if self.abort_reason is not None:
             extra["abort_reason"] = self.abort_reason
-        else:
-            self.decision = self.monitor.observe(self.k, r)
-        if self.monitor.best_trial == self.k:
-            self.best_memory = self.memory
+        decision = self.book.judge(self.k, r, aborted=self.abort_reason is not None)
         self.summary.add_trial(
-            self.k, r, self.decision.status, max_error=max_err, samples=count,
+            self.k, r, decision.status, max_error=max_err, samples=count,
             wall_s=round(time.perf_counter() - self.t_wall, 3), **extra)
         self.get_logger().info(f"trial {self.k}/{self.iterations} rmse "
-                               f"{np.array2string(r, precision=5)} rad {self.decision.status}")
+                               f"{np.array2string(r, precision=5)} rad {decision.status}")
         self.goto("learning")
-        self.send("end", status=self.decision.status, rmse=r.tolist(), samples=count)
+        self.send("end", status=decision.status, rmse=r.tolist(), samples=count)
         if self.abort_reason is not None:
-            self.advance()  # the ILC node does not update after an aborted trial
+            self.advance(None)  # the ILC node does not update after an aborted trial
 
     def on_abort(self, ev: dict[str, object]) -> None:
         """A trip of the safety envelope (``abort``) or a dead contributor (``fault``)."""
@@ -361,18 +355,15 @@ class IterationManagerNode(IlcNode):
         except IlcError as exc:
             self.fail(f"bad /ilc/feedforward_next: {exc}")
             return
-        if nxt.shape != self.memory.shape:
+        if nxt.shape != self.book.memory.shape:
             return
-        if self.decision.learn:
-            self.memory = nxt
-        elif self.decision.use_best:
-            self.memory = self.best_memory
-        self.advance()
+        self.advance(nxt)
 
-    def advance(self) -> None:
-        """The next trial's memory is settled: store it, then record or go on."""
+    def advance(self, update: np.ndarray | None) -> None:
+        """Settle the next trial's memory (``update``: the ILC node's), store it, go on."""
+        memory = self.book.advance(update)
         if self.k < self.iterations:  # stored now: what --resume continues from
-            save_memory(self.out, self.k + 1, self.memory)
+            save_memory(self.out, self.k + 1, memory)
         if self.wait_recorder:
             self.goto("recording")
         else:
