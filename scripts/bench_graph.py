@@ -36,6 +36,16 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNNER = ROOT / "scripts" / "run_experiment.py"
 
 
+#: The real-time floors of issue #3 (composed layout; printed for both).
+FLOORS = {"on_time": 0.99, "jitter_p99_ms": 0.5, "rmse_dev": 0.15}
+
+
+def longest(fig: dict) -> str:
+    """``, longest 150`` (samples skipped at once) from a timing report's ``longest_stalls``."""
+    stalls = fig.get("longest_stalls") or []
+    return f", longest {stalls[0][1]}" if stalls else ""
+
+
 def run(mode: str, out: Path, config: Path, duration: float, iterations: int,
         layout: str = "composed", record: bool = False) -> dict:
     """One runner invocation; returns its summary.json (raises on failure)."""
@@ -91,7 +101,7 @@ def baseline(duration: float, priority: int = 20) -> dict:
     except (OSError, AttributeError) as exc:
         sched = f"normal scheduling ({exc})"
     period_ns, n = 1_000_000, round(duration * 1e3)
-    period, stats = period_ns * 1e-9, TickStats(period_ns)
+    period, stats = period_ns * 1e-9, TickStats(period_ns, n)
     due, i = time.perf_counter() + period, -1
     while i < n - 1:
         while (rem := due - time.perf_counter()) > 0:
@@ -100,7 +110,7 @@ def baseline(duration: float, priority: int = 20) -> dict:
         now = time.perf_counter()
         if i >= 0:
             stats.tick(i * period_ns)
-        missed = stats.catch_up(now - due, i, n)
+        missed = stats.catch_up(now - due, i)
         i += missed + 1
         stats.published(i * period_ns, now)
         stats.answer(i * period_ns, now)
@@ -162,29 +172,37 @@ def main() -> int:
             b = json.loads(res.stdout)
             print(f"bare 1 kHz loop ({b['sched']}, {d:g} s, by itself): on time "
                   f"{100 * b['on_time_fraction']:6.2f} % ({b['skipped_samples']} ticks skipped"
-                  f" in {b['stalls']} stalls)  jitter p99 {b['jitter_p99_ms']:.3f} ms (max "
-                  f"{b['jitter_max_ms']:.2f})", flush=True)
+                  f" in {b['stalls']} stalls{longest(b)})  jitter p99 "
+                  f"{b['jitter_p99_ms']:.3f} ms (max {b['jitter_max_ms']:.2f})", flush=True)
         lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
         ref = [t["rmse"] for t in lock_doc["trials"]]
         for layout in layouts:
             doc = run("realtime", tmp / f"realtime-{layout}", a.config, d,
                       a.realtime_iterations, layout)
             learned = 0  # updates so far: an aborted trial repeats the memory it played
+            met = 0
             for t in doc["trials"]:
                 figures = (f"realtime {layout:<9} trial {t['index']}: on time "
                            f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
                            f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  "
                            f"latency p50 {t['latency_p50_ms']:.3f} p99 "
                            f"{t['latency_p99_ms']:.3f} ms  skipped {t['skipped_samples']} "
-                           f"in {t['stalls']} stalls")
+                           f"in {t['stalls']} stalls{longest(t)}")
                 if t["status"] == "aborted":
                     print(f"{figures}  ABORTED after {t.get('samples')} samples: "
                           f"{t.get('abort_reason')}", flush=True)
                     continue
                 dev = max(abs(x - y) / y for x, y in zip(t["rmse"], ref[learned], strict=True))
                 learned += 1
+                met += (t["on_time_fraction"] >= FLOORS["on_time"]
+                        and t["jitter_p99_ms"] <= FLOORS["jitter_p99_ms"]
+                        and dev <= FLOORS["rmse_dev"])
                 print(f"{figures}  RMSE vs lockstep trial {learned - 1} max {100 * dev:.1f} %",
                       flush=True)
+            print(f"realtime {layout:<9} {met} of {len(doc['trials'])} trials meet every floor "
+                  f"(on time >= {100 * FLOORS['on_time']:g} %, jitter p99 <= "
+                  f"{FLOORS['jitter_p99_ms']:g} ms, RMSE within "
+                  f"{100 * FLOORS['rmse_dev']:g} % of lockstep)", flush=True)
     return 0
 
 

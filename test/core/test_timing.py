@@ -31,7 +31,7 @@ def _loop(stats: TickStats, n: int, answer_after: float | None, start: int = 0) 
 
 
 def test_a_perfect_loop_is_all_on_time_without_jitter() -> None:
-    s = TickStats(P_NS)
+    s = TickStats(P_NS, 100)
     _loop(s, 100, 2e-4)
     r = s.report()
     assert r["on_time_fraction"] == 1.0
@@ -41,7 +41,7 @@ def test_a_perfect_loop_is_all_on_time_without_jitter() -> None:
 
 
 def test_no_answer_is_never_on_time() -> None:
-    s = TickStats(P_NS)
+    s = TickStats(P_NS, 100)
     _loop(s, 50, None)
     r = s.report()
     assert r["on_time_fraction"] == 0.0
@@ -49,7 +49,7 @@ def test_no_answer_is_never_on_time() -> None:
 
 
 def test_skipped_samples_count_as_late_and_their_gap_as_jitter() -> None:
-    s = TickStats(P_NS)
+    s = TickStats(P_NS, 100)
     _loop(s, 10, 2e-4)  # samples 0..9
     s.tick(9 * P_NS)  # the late tick: 9 was answered
     s.skipped(15, 5)  # 10..14 never published; the loop woke at sample 15
@@ -65,22 +65,34 @@ def test_skipped_samples_count_as_late_and_their_gap_as_jitter() -> None:
 
 
 def test_too_few_samples_report_nothing() -> None:
-    s = TickStats(P_NS)
+    s = TickStats(P_NS, 100)
     _loop(s, 2, 1e-4)
     assert s.report() == {}
 
 
-def test_a_period_must_be_positive() -> None:
+def test_a_period_and_a_length_must_be_positive() -> None:
     with pytest.raises(IlcValueError, match="period_ns"):
-        TickStats(0)
+        TickStats(0, 100)
+    with pytest.raises(IlcValueError, match="n_samples"):
+        TickStats(P_NS, 0)
+
+
+def test_stamps_off_the_trial_are_no_samples() -> None:
+    s = TickStats(P_NS, 10, start_ns=5 * P_NS)
+    assert [s.index(ns) for ns in (5 * P_NS, 14 * P_NS, 4 * P_NS, 15 * P_NS, 5 * P_NS + 1)] \
+        == [0, 9, -1, -1, -1]
+    s.answer(4 * P_NS, 0.0)  # the previous trial's: ignored
+    s.answer(6 * P_NS, 1.0)
+    s.answer(6 * P_NS, 2.0)  # a repeat: the first arrival counts
+    assert not s.answered(4 * P_NS) and s.answered(6 * P_NS) and s.ans_wall[1] == 1.0
 
 
 def test_catch_up_skips_whole_late_periods_short_of_the_last_sample() -> None:
-    s = TickStats(P_NS)
-    assert s.catch_up(0.9e-3, 10, 100) == 0  # late, but within the period
-    assert s.catch_up(2.5e-3, 10, 100) == 2  # samples 11, 12 skipped: 13 published
-    assert s.catch_up(0.5, 95, 100) == 3  # 96..98 skipped; the last, 99, still published
-    assert s.catch_up(0.5, 98, 100) == 0  # the next is the last
+    s = TickStats(P_NS, 100)
+    assert s.catch_up(0.9e-3, 10) == 0  # late, but within the period
+    assert s.catch_up(2.5e-3, 10) == 2  # samples 11, 12 skipped: 13 published
+    assert s.catch_up(0.5, 95) == 3  # 96..98 skipped; the last, 99, still published
+    assert s.catch_up(0.5, 98) == 0  # the next is the last
     assert s.skips == [(13, 2), (99, 3)]
 
 

@@ -8,6 +8,7 @@ prints what the stats report.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -26,55 +27,77 @@ class TickStats:
     sample the loop skipped (its tick came more than a period late) had no command in
     time: it counts as late.
 
+    Every per-sample record is an array allocated (and touched) here, before the trial:
+    the loop then allocates nothing as the trial goes on. (A list and a dict that grew
+    with the samples took about 200 KB/s of fresh pages, some 47 page faults a second
+    in the first trial of a run.)
+
     Parameters
     ----------
     period_ns : int
         Grid period [ns], > 0.
+    n_samples : int
+        Samples in the trial, > 0.
+    start_ns : int
+        Stamp of sample 0 [ns]; a stamp off the trial's grid or outside it is no sample.
 
     Raises
     ------
     IlcValueError
-        If ``period_ns`` is not positive.
+        If ``period_ns`` or ``n_samples`` is not positive.
     """
 
-    def __init__(self, period_ns: int) -> None:
+    def __init__(self, period_ns: int, n_samples: int, start_ns: int = 0) -> None:
         if period_ns <= 0:
             raise IlcValueError(f"period_ns must be > 0 ns, got {period_ns}")
+        if n_samples <= 0:
+            raise IlcValueError(f"n_samples must be > 0, got {n_samples}")
+        self.period_ns, self.n, self.start_ns = period_ns, n_samples, start_ns
         self.period = period_ns * 1e-9
-        self.pub_ns: list[int] = []
-        self.pub_wall: list[float] = []
-        self.answered: dict[int, float] = {}
+        self.pub_wall = np.full(n_samples, np.nan)  # [s], NaN: not published
+        self.ans_wall = np.full(n_samples, np.nan)  # [s], NaN: no command (yet)
         self.on_time = 0
         self.checked = 0
         self.skips: list[tuple[int, int]] = []
 
+    def index(self, ns: int) -> int:
+        """Index of the sample stamped ``ns`` [ns]; -1 if it is none of the trial's."""
+        i, off = divmod(ns - self.start_ns, self.period_ns)
+        return i if off == 0 and 0 <= i < self.n else -1
+
     def published(self, ns: int, wall: float) -> None:
         """Sample stamped ``ns`` [ns] went out at ``wall`` [s]."""
-        self.pub_ns.append(ns)
-        self.pub_wall.append(wall)
+        if (i := self.index(ns)) >= 0:
+            self.pub_wall[i] = wall
 
     def answer(self, ns: int, wall: float) -> None:
-        """The command for sample ``ns`` [ns] arrived at ``wall`` [s]."""
-        self.answered[ns] = wall
+        """The command for sample ``ns`` [ns] arrived at ``wall`` [s] (the first counts)."""
+        if (i := self.index(ns)) >= 0 and math.isnan(self.ans_wall[i]):
+            self.ans_wall[i] = wall
+
+    def answered(self, ns: int) -> bool:
+        """Whether the command for sample ``ns`` [ns] has arrived."""
+        i = self.index(ns)
+        return i >= 0 and not math.isnan(self.ans_wall[i])
 
     def tick(self, prev_ns: int) -> None:
         """A tick applies a command: was the one for ``prev_ns`` [ns] there?"""
         self.checked += 1
-        if prev_ns in self.answered:
+        if self.answered(prev_ns):
             self.on_time += 1
 
     def skipped(self, reached: int, missed: int) -> None:
         """The loop skipped ``missed`` (> 0) samples, reaching sample index ``reached``."""
         self.skips.append((reached, missed))
 
-    def catch_up(self, late: float, i: int, n: int) -> int:
-        """Samples a tick ``late`` [s] after its due time skips, after sample ``i`` of ``n``.
+    def catch_up(self, late: float, i: int) -> int:
+        """Samples a tick ``late`` [s] after its due time skips, after sample ``i``.
 
         The whole periods it is late by, short of the trial's last sample (which is always
         published); a skip is recorded with :meth:`skipped`. The loop's next tick is then
         due ``missed + 1`` periods after this one's due time, on the same grid.
         """
-        missed = max(min(int(late / self.period), n - 2 - i), 0)
+        missed = max(min(int(late / self.period), self.n - 2 - i), 0)
         if missed:
             self.skipped(i + missed + 1, missed)
         return missed
@@ -93,19 +116,18 @@ class TickStats:
             sample published or skipped), ``skipped_samples``, ``stalls`` and
             ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``).
         """
-        if len(self.pub_wall) < 3:
+        sent = ~np.isnan(self.pub_wall)
+        if np.count_nonzero(sent) < 3:
             return {}
-        jitter = np.abs(np.diff(self.pub_wall) - self.period) * 1e3
-        lat = np.array([self.answered[s] - w for s, w in zip(self.pub_ns, self.pub_wall,
-                                                             strict=True)
-                        if s in self.answered]) * 1e3
+        jitter = np.abs(np.diff(self.pub_wall[sent]) - self.period) * 1e3
+        lat = (self.ans_wall - self.pub_wall)[sent & ~np.isnan(self.ans_wall)] * 1e3
         skipped = sum(m for _, m in self.skips)
         return {"on_time_fraction": self.on_time / max(self.checked + skipped, 1),
                 "jitter_p99_ms": float(np.percentile(jitter, 99)),
                 "jitter_max_ms": float(jitter.max()),
                 "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
                 "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
-                "answered_fraction": lat.size / (len(self.pub_wall) + skipped),
+                "answered_fraction": lat.size / (np.count_nonzero(sent) + skipped),
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
                                    sorted(self.skips, key=lambda x: -x[1])[:10]]}
@@ -156,7 +178,7 @@ class HoldStepper:
         if n_samples < 2:
             raise IlcValueError(f"a trial needs at least 2 samples, got {n_samples}")
         self.plant, self.start_ns, self.period_ns, self.n = plant, start_ns, period_ns, n_samples
-        self.stats = TickStats(period_ns)
+        self.stats = TickStats(period_ns, n_samples, start_ns)
         self.true_q = np.full((n_samples, plant.q.shape[0]), np.nan)
         self.tau: FloatArray = np.zeros(plant.q.shape[0])
         self.i = -1
@@ -199,7 +221,7 @@ class HoldStepper:
         # Only for the command answering the sample just published: an older command
         # arriving late must not take the period the on-time one is still due for.
         if self.fresh and not self.ahead and 0 <= self.i < self.n - 1 \
-                and self.stamp(self.i) in self.stats.answered:
+                and self.stats.answered(self.stamp(self.i)):
             self.plant.step(self.tau)
             self.ahead = True
 
@@ -221,7 +243,7 @@ class HoldStepper:
         self.stats.tick(self.stamp(self.i))
         if self.i >= self.n - 1:
             return None
-        missed = self.stats.catch_up(late, self.i, self.n)
+        missed = self.stats.catch_up(late, self.i)
         if not self.ahead:
             self.plant.step(self.tau)
         for _ in range(missed):
