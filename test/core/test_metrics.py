@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcShapeError
-from ilc_ros.core.metrics import PAPER_TABLE2, max_abs_error, rmse
+from ilc_ros.core.metrics import PAPER_TABLE2, max_abs_error, rmse, score
 
 
 def test_rmse_of_zero_error_is_zero(rng: np.random.Generator) -> None:
@@ -52,3 +52,30 @@ def test_paper_table2_copy_is_consistent() -> None:
     before, after = np.array(PAPER_TABLE2["before"]), np.array(PAPER_TABLE2["after_10"])
     assert before.shape == after.shape == (4,)
     assert np.all(after < before) and np.all(after > 0)
+
+
+def test_score_of_complete_samples_is_rmse_and_max_error(rng: np.random.Generator) -> None:
+    a, b = rng.normal(size=(50, 4)), rng.normal(size=(50, 4))
+    r, m, count = score(a, b)
+    np.testing.assert_array_equal(r, rmse(a, b))
+    np.testing.assert_array_equal(m, max_abs_error(a, b))
+    assert count == 50
+
+
+def test_score_ignores_missing_samples(rng: np.random.Generator) -> None:
+    a, b = rng.normal(size=(50, 4)), rng.normal(size=(50, 4))
+    missing = b.copy()
+    missing[10:20] = np.nan
+    missing[30, 2] = np.nan  # one field missing: the whole sample is
+    keep = np.r_[0:10, 20:30, 31:50]
+    r, m, count = score(a, missing)
+    np.testing.assert_array_equal(r, rmse(a[keep], b[keep]))
+    np.testing.assert_array_equal(m, max_abs_error(a[keep], b[keep]))
+    assert count == keep.size
+
+
+def test_score_of_no_samples_is_nan_and_zero() -> None:
+    r, m, count = score(np.zeros((5, 3)), np.full((5, 3), np.nan))
+    assert count == 0 and np.isnan(r).all() and np.isnan(m).all() and r.shape == (3,)
+    with pytest.raises(IlcShapeError):
+        score(np.zeros((5, 3)), np.zeros((5, 2)))

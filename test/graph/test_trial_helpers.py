@@ -36,10 +36,27 @@ def test_pacer_answers_a_sample_skipped_to_and_the_next() -> None:
 def test_pacer_a_new_trial_is_no_skip() -> None:
     p = FeedforwardPacer(ahead=True)
     first, second = _clock(start=1000), _clock(start=5000)
-    p.started()
+    p.started(1000)
     assert p.targets(first, 1000) == [1010]
-    p.started()
+    assert p.targets(first, 1010) == [1020]
+    p.started(5000)
     assert p.targets(second, 5000) == [5010]  # sample 0 went out at 'start' already
+
+
+def test_pacer_sample_0_before_start_has_sample_1_answered_again() -> None:
+    """js(0) overtook 'start': its answer (sample 1) may have gone out unmatched."""
+    tr, p = _clock(), FeedforwardPacer(ahead=True)
+    assert p.targets(tr, 1000) == [1010]
+    p.started(1000)
+    assert p.targets(tr, 1010) == [1010, 1020]  # once more, and the next as always
+    assert p.targets(tr, 1020) == [1030]
+
+
+def test_pacer_sample_0_before_start_then_resent() -> None:
+    tr, p = _clock(), FeedforwardPacer(ahead=True)
+    assert p.targets(tr, 1000) == [1010]
+    p.started(1000)
+    assert p.targets(tr, 1000) == [1000, 1010]  # the plant resent it: no command came
 
 
 def test_pacer_on_hardware_answers_each_new_stamp() -> None:
@@ -52,6 +69,6 @@ def test_pacer_on_hardware_answers_each_new_stamp() -> None:
 
 def test_pacer_answers_a_trial_whose_first_samples_it_missed() -> None:
     tr, p = _clock(n=8), FeedforwardPacer(ahead=True)
-    p.started()
+    p.started(1000)
     assert p.targets(tr, 1030) == [1030, 1040]  # 0 went out at 'start'; 1030 nobody's
     assert p.targets(tr, 1040) == [1050]

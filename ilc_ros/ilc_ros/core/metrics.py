@@ -7,7 +7,7 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcShapeError
 
-__all__ = ["rmse", "max_abs_error", "PAPER_TABLE2"]
+__all__ = ["rmse", "max_abs_error", "score", "PAPER_TABLE2"]
 
 
 def _err(q_des: FloatArray, q: FloatArray) -> FloatArray:
@@ -36,6 +36,39 @@ def rmse(q_des: FloatArray, q: FloatArray) -> FloatArray:
 def max_abs_error(q_des: FloatArray, q: FloatArray) -> FloatArray:
     """Per-joint maximum absolute tracking error, (n,) [rad]."""
     return np.asarray(np.max(np.abs(_err(q_des, q)), axis=0))
+
+
+def score(q_des: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray, int]:
+    """A trial's figures from the samples it has: rows of ``q`` with a NaN are missing.
+
+    Parameters
+    ----------
+    q_des, q : (N, n) ndarray [rad]
+        Desired and actual positions, row by row; a sample never received is a row of
+        ``q`` holding a NaN.
+
+    Returns
+    -------
+    rmse, max_error : (n,) ndarray [rad]
+        Over the samples present; all NaN when none is.
+    count : int
+        Samples present.
+
+    Raises
+    ------
+    IlcShapeError
+        If the shapes differ or are not (N, n).
+    """
+    a = np.asarray(q_des, dtype=np.float64)
+    b = np.asarray(q, dtype=np.float64)
+    if a.ndim != 2 or a.shape != b.shape:
+        raise IlcShapeError(f"q_des {a.shape} and q {b.shape} must be equal (N, n)")
+    got = ~np.isnan(b).any(axis=1)
+    count = int(np.count_nonzero(got))
+    if not count:
+        nan = np.full(a.shape[1], np.nan)
+        return nan, nan.copy(), 0
+    return rmse(a[got], b[got]), max_abs_error(a[got], b[got]), count
 
 
 #: The paper's Table 2 (RMSE, rad) for joint1..joint4: before learning, after 10 iterations.

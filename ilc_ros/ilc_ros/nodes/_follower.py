@@ -135,5 +135,5 @@ class FeedforwardFollower(TrialFollower):
         if self.pacer.ahead and tr is not None and table is not None \
                 and ev["trial"] == tr.trial and self.first_sent != tr.trial:
             self.first_sent = tr.trial  # a repeated start must not repeat sample 0
-            self.pacer.started()
+            self.pacer.started(tr.start_ns)
             self.pub.publish(self.out.effort(tr.start_ns, table[0]))

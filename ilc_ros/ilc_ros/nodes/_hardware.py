@@ -12,7 +12,7 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.homing import QuinticMove, SettleMonitor
-from ilc_ros.core.metrics import rmse
+from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
 
 __all__ = ["HardwarePhase"]
@@ -92,8 +92,5 @@ class HardwarePhase:
             q_des.append(ref[i] if rem == 0 else ref[i] + frac * (ref[i + 1] - ref[i]))
             q_meas.append(q)
         self.samples = []
-        if not q_des:
-            nan = np.full(self.exp.n, np.nan)
-            return nan, nan, 0
-        a, b = np.array(q_des), np.array(q_meas)
-        return rmse(a, b), np.max(np.abs(a - b), axis=0), len(a)
+        n = self.exp.n
+        return score(np.array(q_des).reshape(-1, n), np.array(q_meas).reshape(-1, n))

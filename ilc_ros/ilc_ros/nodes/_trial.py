@@ -93,9 +93,17 @@ class FeedforwardPacer:
         self.last_ns = -1
         self.first_seen = 0
 
-    def started(self) -> None:
-        """A trial's ``start``: sample 0 has been answered once."""
-        self.first_seen = 0
+    def started(self, start_ns: int) -> None:
+        """A trial's ``start`` (sample 0 stamped ``start_ns`` [ns]): sample 0 is answered.
+
+        Events and samples come from different writers, in no set order: sample 0 can
+        arrive before ``start`` (seen in a loaded separate-layout run). What was answered
+        for it then may have gone out before the mixer matched this node, so it is
+        forgotten: the next sample is answered itself as well, and a resent sample 0
+        counts as resent.
+        """
+        self.first_seen = 1 if self.last_ns >= start_ns else 0
+        self.last_ns = -1
 
     def targets(self, tr: TrialClock, ns: int) -> list[int]:
         """Stamps [ns] to answer for a sample stamped ``ns``, each inside the trial."""

@@ -37,7 +37,7 @@ from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.learning import MemoryBook
-from ilc_ros.core.metrics import max_abs_error, rmse
+from ilc_ros.core.metrics import score
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._hardware import HardwarePhase
 from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
@@ -307,14 +307,8 @@ class IterationManagerNode(IlcNode):
             self.next_trial()
 
     def end_trial(self) -> None:
-        if self.mode == "hardware":
-            r, max_err, count = self.hw.score(self.start_ns)
-        else:
-            got = ~np.isnan(self.q[:, 0])
-            count = int(got.sum())
-            if count:
-                r = rmse(self.exp.ref.q[got], self.q[got])
-                max_err = max_abs_error(self.exp.ref.q[got], self.q[got])
+        r, max_err, count = self.hw.score(self.start_ns) if self.mode == "hardware" \
+            else score(self.exp.ref.q, self.q)
         if not count:
             self.fail(f"trial {self.k}: no samples were received")
             return
