@@ -137,9 +137,9 @@ def test_integrating_ahead_is_integrating_at_the_tick(
             ahead_before = st.ahead
             if how == "command first":
                 st.command(tau)
-                st.answer(st.stamp(i), i * 1e-3 + 2e-4)
+                st.answer(st.stats.stamp(i), i * 1e-3 + 2e-4)
             elif how == "answer first":
-                st.answer(st.stamp(i), i * 1e-3 + 2e-4)
+                st.answer(st.stats.stamp(i), i * 1e-3 + 2e-4)
                 st.command(tau)
             else:
                 st.command(tau)
@@ -160,10 +160,10 @@ def test_a_late_command_does_not_take_the_period_of_the_on_time_one() -> None:
     st.tick(0.0)  # no command for sample 0: the period runs under zeros
     st.sampled(1, 1e-3)
     st.command(np.full(2, 7.0))  # sample 0's command, after sample 1 went out
-    st.answer(st.stamp(0), 1.1e-3)
+    st.answer(st.stats.stamp(0), 1.1e-3)
     assert not st.ahead
     st.command(np.full(2, 3.0))  # sample 1's, on time
-    st.answer(st.stamp(1), 1.3e-3)
+    st.answer(st.stats.stamp(1), 1.3e-3)
     assert st.ahead
     assert plant.applied == [0.0, 3.0]
     assert st.tick(0.0) == (2, 0) and plant.applied == [0.0, 3.0]
@@ -193,7 +193,7 @@ def test_the_last_sample_ends_the_trial_without_another_period() -> None:
     assert st.tick(50e-3) == (1, 0)  # never skips past the trial's last sample
     st.sampled(1, 0.051)
     st.command(np.ones(2))
-    st.answer(st.stamp(1), 0.0511)
+    st.answer(st.stats.stamp(1), 0.0511)
     assert not st.ahead  # nothing after the last sample
     assert st.tick(0.0) is None and plant.applied == [1.0]
 

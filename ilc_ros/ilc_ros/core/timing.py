@@ -60,6 +60,10 @@ class TickStats:
         self.checked = 0
         self.skips: list[tuple[int, int]] = []
 
+    def stamp(self, i: int) -> int:
+        """Stamp [ns] of sample ``i``."""
+        return self.start_ns + i * self.period_ns
+
     def index(self, ns: int) -> int:
         """Index of the sample stamped ``ns`` [ns]; -1 if it is none of the trial's."""
         i, off = divmod(ns - self.start_ns, self.period_ns)
@@ -177,7 +181,7 @@ class HoldStepper:
                  n_samples: int) -> None:
         if n_samples < 2:
             raise IlcValueError(f"a trial needs at least 2 samples, got {n_samples}")
-        self.plant, self.start_ns, self.period_ns, self.n = plant, start_ns, period_ns, n_samples
+        self.plant = plant
         self.stats = TickStats(period_ns, n_samples, start_ns)
         self.true_q = np.full((n_samples, plant.q.shape[0]), np.nan)
         self.tau: FloatArray = np.zeros(plant.q.shape[0])
@@ -185,15 +189,11 @@ class HoldStepper:
         self.fresh = False  # a command came after sample i was published
         self.ahead = False  # the period after sample i is integrated already
 
-    def stamp(self, i: int) -> int:
-        """Stamp [ns] of sample ``i``."""
-        return self.start_ns + i * self.period_ns
-
     def sampled(self, i: int, wall: float) -> None:
         """Sample ``i`` (the plant's current state) was published at ``wall`` [s]."""
         self.i, self.fresh, self.ahead = i, False, False
         self.true_q[i] = self.plant.q
-        self.stats.published(self.stamp(i), wall)
+        self.stats.published(self.stats.stamp(i), wall)
 
     def command(self, tau: FloatArray) -> None:
         """A command ``tau`` (n,) [N·m] arrived; it is held from the next integration on.
@@ -220,8 +220,8 @@ class HoldStepper:
     def _integrate_ahead(self) -> None:
         # Only for the command answering the sample just published: an older command
         # arriving late must not take the period the on-time one is still due for.
-        if self.fresh and not self.ahead and 0 <= self.i < self.n - 1 \
-                and self.stats.answered(self.stamp(self.i)):
+        if self.fresh and not self.ahead and 0 <= self.i < self.stats.n - 1 \
+                and self.stats.answered(self.stats.stamp(self.i)):
             self.plant.step(self.tau)
             self.ahead = True
 
@@ -240,8 +240,8 @@ class HoldStepper:
         IlcError
             From the plant; the samples integrated so far stay in :attr:`true_q`.
         """
-        self.stats.tick(self.stamp(self.i))
-        if self.i >= self.n - 1:
+        self.stats.tick(self.stats.stamp(self.i))
+        if self.i >= self.stats.n - 1:
             return None
         missed = self.stats.catch_up(late, self.i)
         if not self.ahead:

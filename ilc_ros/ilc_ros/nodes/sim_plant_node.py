@@ -132,12 +132,12 @@ class SimPlantNode(IlcNode):
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.resent = 0
         self.events.publish(event_msg("started", self.trial))
-        self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
         if self.mode == "lockstep":
+            self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
             self.publish_sample(0)
         else:
             self.rt = HoldStepper(self.plant, self.start_ns, self.period_ns, self.n_samples)
-            self.true_q = self.rt.true_q
+            self.true_q = self.rt.true_q  # filled by the stepper
             lead = (self.start_ns - time.time_ns()) * 1e-9
             self.deadline = time.perf_counter() + max(lead, 0.0)
             # A full collection can stall the 1 kHz loop for milliseconds; collect
@@ -155,7 +155,8 @@ class SimPlantNode(IlcNode):
         if self.rt is not None:
             self.rt.sampled(i, time.perf_counter())
             return
-        self.true_q[i] = p.q  # lockstep: the simulated clock (in real time: the wall clock)
+        self.true_q[i] = p.q
+        # lockstep: the simulated clock (in real time the clock is the wall clock)
         self.clock.clock.sec, self.clock.clock.nanosec = divmod(ns, NS)
         self.clock_pub.publish(self.clock)
         self.waiting_since = time.monotonic()
