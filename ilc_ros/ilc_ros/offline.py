@@ -16,6 +16,7 @@ import numpy as np
 
 from ilc_ros.core.experiment import Experiment, TrialData
 from ilc_ros.core.learning import MemoryBook
+from ilc_ros.core.model import RobotModel
 from ilc_ros.summary import RunSummary, save_memory
 
 __all__ = ["OfflineResult", "run_offline"]
@@ -31,10 +32,13 @@ class OfflineResult:
     status : list of str
     last : TrialData or None
         The last trial's full data (kept for plots and tests).
+    aborted : list of (str or None)
+        Per trial, why the safety envelope ended it (None: it ran to the end).
     """
 
     rmse: list[np.ndarray] = field(default_factory=list)
     status: list[str] = field(default_factory=list)
+    aborted: list[str | None] = field(default_factory=list)
     last: TrialData | None = None
     first: TrialData | None = None
 
@@ -45,6 +49,8 @@ def run_offline(
     duration: float | None = None,
     out_dir: Path | None = None,
     progress: Callable[[int, int, np.ndarray, float, str], None] | None = None,
+    model: RobotModel | None = None,
+    stop_on_abort: bool = False,
 ) -> OfflineResult:
     """Run trials ``0..iterations`` of ``cfg`` offline.
 
@@ -60,8 +66,13 @@ def run_offline(
         Where ``summary.json`` and ``memory/`` go; nothing is written when None.
     progress : callable or None
         Called as ``progress(k, N, rmse, seconds, status)`` after each trial.
+    model : RobotModel or None
+        The nominal model, when already built (see :class:`Experiment`).
+    stop_on_abort : bool
+        End the run at the first trial the safety envelope aborts (a sweep's point has
+        failed there; the trials after it would only replay its memory).
     """
-    exp = Experiment(cfg, duration)
+    exp = Experiment(cfg, duration, model)
     n_iter = cfg["trial"]["iterations"] if iterations is None else iterations
     plant, pd, law, monitor = exp.make_plant(), exp.make_pd(), exp.make_law(), exp.make_monitor()
     envelope = exp.make_envelope()
@@ -79,6 +90,7 @@ def run_offline(
         dt = time.perf_counter() - t0
         result.rmse.append(data.rmse)
         result.status.append(decision.status)
+        result.aborted.append(data.aborted)
         result.last = data
         if k == 0:
             result.first = data
@@ -91,6 +103,8 @@ def run_offline(
                               **extra)
         if progress is not None:
             progress(k, n_iter, data.rmse, dt, decision.status)
+        if stop_on_abort and data.aborted is not None:
+            break
     if summary is not None:
         summary.write(finished=True)
     return result

@@ -160,6 +160,10 @@ class Experiment:
         Output of :func:`ilc_ros.core.config.validate_config`.
     duration : float or None [s]
         Override of ``trial.duration``.
+    model : RobotModel or None
+        The nominal model of ``cfg['robot']`` when the caller has it built already (a
+        sweep worker's cache: the URDF is parsed once per worker, not per point); it is
+        only read, never changed. None builds it.
 
     Attributes
     ----------
@@ -173,7 +177,8 @@ class Experiment:
     tau_id : (N, n) ndarray [N·m]
     """
 
-    def __init__(self, cfg: dict[str, Any], duration: float | None = None) -> None:
+    def __init__(self, cfg: dict[str, Any], duration: float | None = None,
+                 model: RobotModel | None = None) -> None:
         self.cfg = cfg
         tr = cfg["trial"]
         self.duration = float(tr["duration"] if duration is None else duration)
@@ -185,7 +190,7 @@ class Experiment:
         self.n_samples = round(self.duration * self.rate)
         if self.n_samples < 2:
             raise IlcConfigError("trial.duration", self.duration, "gives fewer than 2 samples")
-        self.model = build_model(cfg)
+        self.model = build_model(cfg) if model is None else model
         self.joints = list(cfg["robot"]["joints"])
         self.n = self.model.n
         self.effort_limit = np.asarray(cfg["robot"]["effort_limit"], dtype=np.float64)
