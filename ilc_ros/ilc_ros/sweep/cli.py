@@ -26,7 +26,13 @@ from ilc_ros.sweep.execute import check_address, open_client, run_rows
 from ilc_ros.sweep.objective import AGGREGATES, parse_objective
 from ilc_ros.sweep.plan import Plan
 from ilc_ros.sweep.report import best_point, score_points, summary_lines
-from ilc_ros.sweep.space import corner_points, grid_points, parse_param, random_points
+from ilc_ros.sweep.space import (
+    corner_points,
+    grid_points,
+    parse_param,
+    random_points,
+    value_text,
+)
 from ilc_ros.sweep.store import ResultsStore, write_best
 from ilc_ros.sweep.task import PointTask
 
@@ -132,7 +138,7 @@ def _setup(args: argparse.Namespace) -> tuple[Plan, Any, ResultsStore, Any, Path
 
 
 def _fmt_point(point: dict[str, Any]) -> str:
-    return " ".join(f"{k}={json.dumps(v)}" for k, v in point.items())
+    return " ".join(f"{k}={value_text(v)}" for k, v in point.items())
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
                       flush=True)
                 stats["t0"] = time.perf_counter()
                 run_rows(client, driver, max(2, 2 * threads), on_result)
+                stats["t1"] = time.perf_counter()  # before the cluster's teardown
     except IlcConfigError as exc:
         print(f"sweep: config error: {exc}", file=sys.stderr)
         return 2
@@ -192,7 +199,7 @@ def main(argv: list[str] | None = None) -> int:
 def _finish(args: argparse.Namespace, plan: Plan, objective: Any, store: ResultsStore,
             out: Path, stats: dict[str, Any]) -> int:
     """Summary table, best.yaml, plots."""
-    elapsed = time.perf_counter() - stats["t0"]
+    elapsed = stats.get("t1", time.perf_counter()) - stats["t0"]
     if stats["rows"]:
         rows_s = stats["rows"] / max(elapsed, 1e-9)
         print(f"sweep: {stats['rows']} rows in {elapsed:.1f} s: {rows_s:.2f} rows/s, "
@@ -209,7 +216,7 @@ def _finish(args: argparse.Namespace, plan: Plan, objective: Any, store: Results
         cfg["description"] = f"best point of the sweep in {out.resolve()}"
         note = (f"Best point of sweep {out.resolve()}: {objective.label} = {best.value:.6g} "
                 f"({args.aggregate} over seeds {best.seeds})\n"
-                + "\n".join(f"  {k} = {json.dumps(v)}" for k, v in best.point.items())
+                + "\n".join(f"  {k} = {value_text(v)}" for k, v in best.point.items())
                 + "\nRun it: scripts/run_experiment.py --config best.yaml")
         write_best(out / "best.yaml", cfg, note)
         print(f"sweep: best point {best.point_id} ({_fmt_point(best.point) or 'the base'}) "

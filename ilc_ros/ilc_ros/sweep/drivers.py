@@ -97,13 +97,15 @@ class OptunaDriver:
         self.optuna = optuna
         self.plan, self.done, self.n, self.score = plan, done, n, score
         try:
-            sampler = optuna.samplers.TPESampler(seed=seed, constant_liar=True)
             self.study = optuna.create_study(storage=storage, study_name=study_name,
-                                             direction="minimize", load_if_exists=True,
-                                             sampler=sampler)
+                                             direction="minimize", load_if_exists=True)
         except Exception as exc:  # SQLAlchemy's and Optuna's errors share no base class
             raise IlcConfigError("--storage", storage,
                                  f"cannot open: {' '.join(str(exc).split())}") from exc
+        # Seeded for reproducible searches, and offset by the trials the study holds: a
+        # resumed search would otherwise propose its first points all over again.
+        self.study.sampler = optuna.samplers.TPESampler(
+            seed=seed + len(self.study.get_trials(deepcopy=False)), constant_liar=True)
         self._open: dict[int, tuple[Any, str, set[int]]] = {}  # number -> (trial, pid, seeds)
         self._pending: list[PointTask] = []
         self.recovered = self._recover()
@@ -187,9 +189,11 @@ def _suggest(trial: Any, p: Param) -> Any:
     assert p.lo is not None and p.hi is not None
     if p.kind == "int":
         return trial.suggest_int(p.key, int(p.lo), int(p.hi), log=p.log)
-    return trial.suggest_float(p.key, p.lo, p.hi, log=p.log)
+    return p.sample_cast(trial.suggest_float(p.key, p.lo, p.hi, log=p.log))
 
 
 def _external(p: Param, stored: Any) -> Any:
     """A stored trial's parameter as the point's value (inverse of :func:`_suggest`)."""
-    return json.loads(stored) if p.values is not None else stored
+    if p.values is not None:
+        return json.loads(stored)
+    return stored if p.kind == "int" else p.sample_cast(stored)

@@ -90,7 +90,12 @@ class Param:
             x = math.exp(rng.uniform(math.log(self.lo), math.log(self.hi)))
         else:
             x = rng.uniform(self.lo, self.hi)
-        return self._cast(x)
+        return self.sample_cast(x)
+
+    def sample_cast(self, x: float) -> Any:
+        """A sampled value as a point holds it: 6 significant digits (legible rows; far
+        finer than any gain matters), rounded for an integer key."""
+        return round(x) if self.kind == "int" else float(f"{x:.6g}")
 
     def _cast(self, x: float) -> Any:
         if self.kind == "int":
@@ -108,8 +113,27 @@ def _dedupe(xs: list[Any]) -> list[Any]:
 
 
 def value_text(value: Any) -> str:
-    """A value as the YAML text of an override (JSON is valid YAML flow syntax)."""
+    """A value as the text of an override: YAML flow syntax that is JSON too.
+
+    Floats always carry a dot before their exponent (``1.0e-05``): YAML 1.1, which the
+    loader speaks, reads ``1e-05`` as a string.
+    """
+    if isinstance(value, float):
+        text = repr(value)
+        mantissa, e, exp = text.partition("e")
+        return f"{mantissa}.0e{exp}" if e and "." not in mantissa else text
+    if isinstance(value, list | tuple):
+        return "[" + ", ".join(value_text(v) for v in value) + "]"
     return json.dumps(value)
+
+
+def _numbers(value: Any) -> Any:
+    """YAML 1.1's string ``1e-5`` taken as the number it plainly is (as the loader does)."""
+    if isinstance(value, list):
+        return [_numbers(v) for v in value]
+    if isinstance(value, str) and re.fullmatch(_NUM, value.strip()):
+        return float(value)
+    return value
 
 
 def point_overrides(point: dict[str, Any]) -> list[str]:
@@ -165,7 +189,7 @@ def parse_param(spec: str) -> Param:
         raise IlcConfigError(key, text, f"not a YAML list of values: {detail}") from exc
     if not values or any(v is None for v in values):
         raise IlcConfigError(key, text, "empty grid: no value (or an empty one) listed")
-    return Param(key, tuple(_dedupe(values)), kind=kind)
+    return Param(key, tuple(_dedupe([_numbers(v) for v in values])), kind=kind)
 
 
 def check_unique(params: list[Param]) -> None:
