@@ -25,7 +25,7 @@ setup(
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
     install_requires=["setuptools", "numpy", "scipy", "pyyaml", "pin", "matplotlib",
-                      "mcap", "mcap-ros2-support", "rosbags"],
+                      "mcap", "mcap-ros2-support", "rosbags", "dask[distributed]", "optuna"],
     zip_safe=True,
     maintainer="ilc_ros developers",
     maintainer_email="ilc_ros@example.com",
@@ -34,6 +34,7 @@ setup(
     python_requires=">=3.10",
     entry_points={
         "console_scripts": [f"{n} = {PACKAGE}.nodes.{n}:main" for n in NODES]
-        + [f"ilc_run_experiment = {PACKAGE}.cli:main", f"ilc_report = {PACKAGE}.report:main"],
+        + [f"ilc_run_experiment = {PACKAGE}.cli:main", f"ilc_report = {PACKAGE}.report:main",
+           f"ilc_sweep = {PACKAGE}.sweep.cli:main"],
     },
 )

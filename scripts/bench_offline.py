@@ -5,10 +5,13 @@ Prints
 
 * the offline loop's rate: :meth:`Experiment.run_trial` over ``--trials`` trials of
   ``--duration`` s of the configuration (default config/paper.yaml);
-* the floor: a bare loop calling only ``pinocchio.aba`` ``substeps`` times per control
-  step on the same (plant) model, i.e. the least any loop with this integrator can do;
-* their ratio, and the projected wall time of the paper run (11 trials of 20 s at
-  1 kHz = 220,000 steps);
+* the floor: a bare Python loop of ``substeps`` ``pinocchio.aba`` calls per control step
+  with semi-implicit Euler (``v += h a; q += h v``) on the same (plant) model, i.e. the
+  least any Python loop with this integrator can do, and the ratio of the two (the figure
+  to keep >= 0.3); also the ratio to the ``aba`` calls alone, with no integration;
+* the projected wall time of the paper run (11 trials of 20 s at 1 kHz = 220,000 steps);
+* sweep points per second on one core: ``run_offline`` of a point of ``--point-iterations``
+  and ``--point-duration`` (what one Dask worker of ``scripts/sweep.py`` does per row);
 * with ``--full``, the measured wall time of the whole 11-trial ``run_offline``;
 * with ``--profile``, the top functions of a cProfile of one trial.
 
@@ -63,6 +66,36 @@ def bench_aba_floor(exp: Experiment, steps: int) -> float:
     return steps / (time.perf_counter() - t0)
 
 
+def bench_euler_floor(exp: Experiment, steps: int) -> float:
+    """Steps per second of a bare loop of ``substeps`` x (``pinocchio.aba`` + semi-implicit
+    Euler): the plant's stepping with nothing else (no friction, limits, checks, logs)."""
+    plant = exp.make_plant()
+    model, data = plant.model.model, plant.model.data
+    substeps, h = plant.substeps, plant.h
+    q = np.ascontiguousarray(exp.ref.q[0], dtype=np.float64)
+    v = np.ascontiguousarray(exp.ref.qd[0], dtype=np.float64)
+    tau = np.ascontiguousarray(exp.tau_id[0], dtype=np.float64)
+    aba = pin.aba
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        for _ in range(substeps):
+            v = v + h * aba(model, data, q, v, tau)
+            q = q + h * v
+    return steps / (time.perf_counter() - t0)
+
+
+def bench_points(cfg: dict, iterations: int, duration: float, points: int) -> float:
+    """Sweep points per second on this core: ``run_offline`` of one point, ``points``
+    times (the model built once, as a sweep worker's cache does)."""
+    from ilc_ros.core.experiment import build_model
+
+    model = build_model(cfg)
+    t0 = time.perf_counter()
+    for _ in range(points):
+        run_offline(cfg, iterations, duration, model=model)
+    return points / (time.perf_counter() - t0)
+
+
 def profile_trial(exp: Experiment, top: int) -> str:
     plant, pd = exp.make_plant(), exp.make_pd()
     prof = cProfile.Profile()
@@ -82,6 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--full", action="store_true", help="also time the 11-trial run_offline")
     ap.add_argument("--profile", action="store_true", help="cProfile one trial")
     ap.add_argument("--top", type=int, default=25, help="profile lines to print")
+    ap.add_argument("--point-iterations", type=int, default=2,
+                    help="sweep point: trials 0..N (default 2)")
+    ap.add_argument("--point-duration", type=float, default=2.0,
+                    help="sweep point: trial length [s] (default 2)")
+    ap.add_argument("--points", type=int, default=3, help="sweep points timed (default 3)")
     args = ap.parse_args(argv)
 
     cfg = load_config(args.config)
@@ -91,16 +129,25 @@ def main(argv: list[str] | None = None) -> int:
           f"{exp.n_samples} steps per trial at {exp.rate:g} Hz | python {sys.version.split()[0]}"
           f" | pinocchio {pin.__version__}")
 
+    # The loop and its floors interleaved, so that a neighbour's load hits them alike.
+    steps = max(2000, exp.n_samples)
     rate, secs = bench_offline_loop(exp, args.trials)
-    floor = bench_aba_floor(exp, max(2000, exp.n_samples))
+    floor = bench_euler_floor(exp, steps)
+    aba_only = bench_aba_floor(exp, steps)
     print(f"offline loop (Experiment.run_trial): {rate:12,.0f} steps/s  "
           f"({args.trials} x {args.duration:g} s trials in {secs:.2f} s; "
           f"{1e6 / rate:.1f} us/step)")
-    print(f"floor ({substeps} x pinocchio.aba/step): {floor:10,.0f} steps/s  "
-          f"({1e6 / floor:.1f} us/step)")
+    print(f"floor ({substeps} x pinocchio.aba + semi-implicit Euler/step): {floor:10,.0f} "
+          f"steps/s  ({1e6 / floor:.1f} us/step)")
+    print(f"  ({substeps} x pinocchio.aba alone/step: {aba_only:10,.0f} steps/s, "
+          f"{1e6 / aba_only:.1f} us/step)")
     print(f"ratio offline / floor:               {rate / floor:12.3f}  "
-          f"(overhead {1e6 / rate - 1e6 / floor:.1f} us/step)")
+          f"(overhead {1e6 / rate - 1e6 / floor:.1f} us/step; to aba alone "
+          f"{rate / aba_only:.3f})")
     print(f"projected paper run ({PAPER_STEPS:,} steps): {PAPER_STEPS / rate:8.1f} s wall")
+    pps = bench_points(cfg, args.point_iterations, args.point_duration, args.points)
+    print(f"sweep points per second, one core (trials 0..{args.point_iterations} of "
+          f"{args.point_duration:g} s): {pps:8.2f}")
 
     if args.full:
         t0 = time.perf_counter()

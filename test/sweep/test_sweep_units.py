@@ -154,3 +154,66 @@ def test_task_runs_offline_caches_the_model_and_reports_failure() -> None:
 
     ref = run_offline(good.cfg)  # the task's figures are the offline runner's
     assert np.array_equal(np.asarray(r["rmse"]), np.asarray(ref.rmse))
+
+
+def test_values_are_written_as_yaml_numbers() -> None:
+    from ilc_ros.sweep.space import value_text
+
+    assert value_text(1e-5) == "1.0e-05" and value_text([1e-5, 2.0]) == "[1.0e-05, 2.0]"
+    assert parse_param("plant.sensor_noise=1e-5,2e-5").values == (1e-5, 2e-5)
+    plan = Plan(PAPER, [], [parse_param("safety.max_tracking_error=1e-5")])
+    assert plan.resolve(grid_points(plan.params)[0])["safety"]["max_tracking_error"] == \
+        [1e-5] * 4
+
+
+def _fake(task, worst: float) -> dict:  # type: ignore[no-untyped-def]
+    return {"point_id": task.point_id, "seed": task.seed, "status": "ok", "reason": "",
+            "rmse": [[worst, worst / 2, worst / 3, worst / 4]] * 2, "trial_status": ["learning"] * 2,
+            "wall_s": 0.1, "worker": "test"}
+
+
+def test_optuna_study_in_sqlite_resumes_after_its_owner_died(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import socket
+    import subprocess
+    import sys
+
+    import ilc_ros.sweep.drivers as drivers
+    from ilc_ros.sweep.report import score_points
+
+    plan = Plan(PAPER, ["trial.iterations=1"],
+                [parse_param("learning.gamma=0.1:1"), parse_param("controller.kp=4,8")])
+    store = ResultsStore(tmp_path / "results.csv", plan.keys, 1, plan.joints)
+    objective = parse_objective("worst", 1)
+
+    def score(pid: str) -> float:
+        return next(p.value for p in score_points(store, objective, "mean")
+                    if p.point_id == pid)
+
+    url = f"sqlite:///{tmp_path / 'optuna.db'}"
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"],
+                          capture_output=True, text=True).stdout.strip()
+    monkeypatch.setattr(drivers, "_owner", lambda: f"{socket.gethostname()}:{dead}")
+    first = drivers.OptunaDriver(plan, store.done(), url, "s", 3, score)
+    t1, t2 = first.next_task(), first.next_task()
+    assert t1 is not None and t2 is not None and t1.point_id != t2.point_id
+    store.append(_fake(t1, 0.02), t1.point, 0.02)
+    first.finished(t1, _fake(t1, 0.02))
+    # "first" dies here with t2 running; a new sweep takes its trial over.
+    monkeypatch.undo()
+    again = drivers.OptunaDriver(plan, store.done(), url, "s", 3, score)
+    assert again.recovered == 1
+    t2b = again.next_task()
+    assert t2b is not None and (t2b.point_id, t2b.seed) == (t2.point_id, t2.seed)
+    store.append(_fake(t2b, 0.01), t2b.point, 0.01)
+    again.finished(t2b, _fake(t2b, 0.01))
+    t3 = again.next_task()
+    assert t3 is not None and t3.point_id not in (t1.point_id, t2.point_id)
+    store.append(_fake(t3, 0.03), t3.point, 0.03)
+    again.finished(t3, _fake(t3, 0.03))
+    assert again.next_task() is None
+    values = sorted(t.value for t in again.study.trials)
+    assert values == pytest.approx([0.01, 0.02, 0.03])
+    with pytest.raises(IlcConfigError) as err:
+        drivers.OptunaDriver(plan, set(), "nosuchdb://x", "s", 3, score)
+    assert err.value.key == "--storage"

@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Speed of sweeps: points per second on an embedded LocalCluster, and the scaling with workers.
+
+Runs the same grid with ``scripts/sweep.py`` (embedded cluster, one thread per worker)
+for each ``--workers`` count, interleaved and repeated (``--repeats``), each into a fresh
+directory, and prints per run the rows per second of the compute phase (from the first
+submission to the last row on disk; the cluster's start and teardown are not in it), and
+per worker count the median, the speed-up against one worker, and the load average, since
+on a shared machine the other tenants' load decides how much a second worker can get.
+
+Run from the repository root: ``.venv/bin/python scripts/bench_sweep.py``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RATE = re.compile(r"sweep: (\d+) rows in ([\d.]+) s: ([\d.]+) rows/s, ([\d.]+) points/s")
+
+
+def one_run(workers: int, grid: list[str], iterations: int, duration: float,
+            config: Path, out: Path) -> tuple[float, float, float]:
+    """(points/s, compute seconds, wall seconds of the whole command) of one sweep."""
+    cmd = [sys.executable, str(REPO / "scripts" / "sweep.py"), "--config", str(config),
+           "--iterations", str(iterations), "--duration", str(duration), "--workers",
+           str(workers), "--out", str(out), "--no-plots", "--quiet"]
+    for p in grid:
+        cmd += ["--param", p]
+    t0 = time.perf_counter()
+    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=1800)
+    wall = time.perf_counter() - t0
+    if res.returncode != 0:
+        raise SystemExit(f"sweep failed ({res.returncode}): {res.stderr.strip()}")
+    m = RATE.search(res.stdout)
+    if m is None:
+        raise SystemExit(f"no rate line in the sweep's output:\n{res.stdout}")
+    return float(m.group(4)), float(m.group(2)), wall
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--config", type=Path, default=REPO / "config" / "paper.yaml")
+    ap.add_argument("--param", action="append", default=None,
+                    help="grid keys (default controller.kp=4,6,8,10 learning.gamma=0.2,0.4)")
+    ap.add_argument("--iterations", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=5.0)
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args(argv)
+    grid = args.param or ["controller.kp=4,6,8,10", "learning.gamma=0.2,0.4"]
+    print(f"grid {' '.join(grid)} | trials 0..{args.iterations} of {args.duration:g} s | "
+          f"{os.cpu_count()} cores | python {sys.version.split()[0]}")
+    rates: dict[int, list[float]] = {w: [] for w in args.workers}
+    loads: dict[int, list[float]] = {w: [] for w in args.workers}
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
+        for rep in range(args.repeats):
+            for w in args.workers:
+                load = os.getloadavg()[0]
+                pps, secs, wall = one_run(w, grid, args.iterations, args.duration,
+                                          args.config, Path(tmp) / f"r{rep}w{w}")
+                rates[w].append(pps)
+                loads[w].append(load)
+                print(f"run {rep + 1} workers {w}: {pps:6.2f} points/s  (compute {secs:5.1f} s,"
+                      f" command {wall:5.1f} s, load average before {load:.2f})", flush=True)
+    base = statistics.median(rates[args.workers[0]])
+    print(f"\n{'workers':>7}  {'points/s (median)':>17}  {'speed-up':>8}  runs")
+    for w in args.workers:
+        med = statistics.median(rates[w])
+        runs = " ".join(f"{r:.2f}" for r in rates[w])
+        print(f"{w:>7}  {med:17.2f}  {med / base:8.2f}  {runs}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
