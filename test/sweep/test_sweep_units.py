@@ -15,7 +15,7 @@ from ilc_ros.sweep.objective import aggregate, parse_objective
 from ilc_ros.sweep.plan import Plan
 from ilc_ros.sweep.space import corner_points, grid_points, parse_param, random_points
 from ilc_ros.sweep.store import ResultsStore, write_best
-from ilc_ros.sweep.task import cache_stats, run_point
+from ilc_ros.sweep.task import PointTask, cache_stats, run_point
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "config" / "paper.yaml"
@@ -166,10 +166,10 @@ def test_values_are_written_as_yaml_numbers() -> None:
         [1e-5] * 4
 
 
-def _fake(task, worst: float) -> dict:  # type: ignore[no-untyped-def]
+def _fake(task: PointTask, worst: float) -> dict:
     return {"point_id": task.point_id, "seed": task.seed, "status": "ok", "reason": "",
-            "rmse": [[worst, worst / 2, worst / 3, worst / 4]] * 2, "trial_status": ["learning"] * 2,
-            "wall_s": 0.1, "worker": "test"}
+            "rmse": [[worst, worst / 2, worst / 3, worst / 4]] * 2,
+            "trial_status": ["learning"] * 2, "wall_s": 0.1, "worker": "test"}
 
 
 def test_optuna_study_in_sqlite_resumes_after_its_owner_died(
@@ -217,3 +217,14 @@ def test_optuna_study_in_sqlite_resumes_after_its_owner_died(
     with pytest.raises(IlcConfigError) as err:
         drivers.OptunaDriver(plan, set(), "nosuchdb://x", "s", 3, score)
     assert err.value.key == "--storage"
+
+
+def test_points_resolving_to_one_configuration_run_once() -> None:
+    from ilc_ros.sweep.drivers import ListDriver
+
+    plan = Plan(PAPER, [], [parse_param("controller.kp=8,[8,8,8,8],4")], seeds=2)
+    driver = ListDriver(plan, grid_points(plan.params), done=set())
+    rows = []
+    while (t := driver.next_task()) is not None:
+        rows.append((t.point_id, t.seed))
+    assert driver.total == 4 and len(set(rows)) == 4

@@ -63,7 +63,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--aggregate", choices=AGGREGATES, default="mean",
                     help="a point's score over its seeds (default mean)")
     ap.add_argument("--sample-seed", type=int, default=0, help="random/optuna sampler seed")
-    ap.add_argument("--workers", type=int, default=os.cpu_count() or 1,
+    ap.add_argument("--workers", type=int, default=None,
                     help="embedded LocalCluster: worker processes (default one per core)")
     ap.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                     help="join this Dask scheduler instead of starting a LocalCluster")
@@ -77,6 +77,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     ap.add_argument("--quiet", action="store_true", help="no per-row progress lines")
     args = ap.parse_args(argv)
+    if args.workers is not None and args.scheduler is not None:
+        ap.error("--workers is for the embedded cluster; a --scheduler has its own workers")
+    args.workers = args.workers or os.cpu_count() or 1
     for flag, value, least in (("--seeds", args.seeds, 1), ("--workers", args.workers, 1),
                                ("--top", args.top, 0)):
         if value < least:

@@ -34,8 +34,13 @@ class ListDriver:
     def __init__(self, plan: Plan, points: list[dict[str, Any]],
                  done: set[tuple[str, int]]) -> None:
         self._queue: list[PointTask] = []
+        seen = set(done)
         for point in points:
-            self._queue.extend(plan.tasks(point, done))
+            # Two points may resolve to one configuration (kp=8 and kp=[8,8,8,8]; a
+            # random search drawing a point twice): its rows run once.
+            for task in plan.tasks(point, seen):
+                seen.add((task.point_id, task.seed))
+                self._queue.append(task)
         self._queue.reverse()
         self.total = len(self._queue)
 
@@ -108,6 +113,7 @@ class OptunaDriver:
             seed=seed + len(self.study.get_trials(deepcopy=False)), constant_liar=True)
         self._open: dict[int, tuple[Any, str, set[int]]] = {}  # number -> (trial, pid, seeds)
         self._pending: list[PointTask] = []
+        self._queued: set[tuple[str, int]] = set()  # rows handed out, not yet on disk
         self.recovered = self._recover()
 
     # -- bookkeeping ---------------------------------------------------------------------
@@ -126,9 +132,11 @@ class OptunaDriver:
                 continue
             point = {p.key: _external(p, ft.params[p.key]) for p in self.plan.params}
             pid = self.plan.point_id(point)
-            tasks = self.plan.tasks(point, self.done)
-            if tasks:
-                self._open[ft.number] = (ft.number, pid, {t.seed for t in tasks})
+            seeds = {s for s in self.plan.seed_values() if (pid, s) not in self.done}
+            if seeds:
+                self._open[ft.number] = (ft.number, pid, seeds)
+                tasks = self.plan.tasks(point, self.done | self._queued)
+                self._queued.update((t.point_id, t.seed) for t in tasks)
                 self._pending.extend(reversed(tasks))
             else:
                 self._tell(ft.number, pid)
@@ -155,17 +163,22 @@ class OptunaDriver:
             pid = self.plan.point_id(point)
             trial.set_user_attr("point_id", pid)
             trial.set_user_attr("owner", _owner())
-            tasks = self.plan.tasks(point, self.done)
-            if not tasks:  # every seed is on disk already: tell it at once
+            # Rows of this point on disk count; rows of it already queued or running (the
+            # sampler may propose a point twice) are waited for, not run again.
+            seeds = {s for s in self.plan.seed_values() if (pid, s) not in self.done}
+            if not seeds:  # every seed is on disk already: tell it at once
                 self._tell(trial, pid)
                 continue
-            self._open[trial.number] = (trial, pid, {t.seed for t in tasks})
+            self._open[trial.number] = (trial, pid, seeds)
+            tasks = self.plan.tasks(point, self.done | self._queued)
+            self._queued.update((t.point_id, t.seed) for t in tasks)
             self._pending.extend(reversed(tasks))
         return self._pending.pop()
 
     def finished(self, task: PointTask, result: dict[str, Any]) -> None:
         """Record the row; tell the study once its point has every seed."""
         self.done.add((task.point_id, task.seed))
+        self._queued.discard((task.point_id, task.seed))
         for number, (trial, pid, seeds) in list(self._open.items()):
             if pid == task.point_id:
                 seeds.discard(task.seed)
