@@ -7,6 +7,9 @@ directory, and prints per run the rows per second of the compute phase (from the
 submission to the last row on disk; the cluster's start and teardown are not in it), and
 per worker count the median, the speed-up against one worker, and the load average, since
 on a shared machine the other tenants' load decides how much a second worker can get.
+The control, measured before every run: the machine's own parallel factor just then, the
+throughput of two CPU-bound Python processes side by side over that of one alone (2.0 on
+two idle cores; what any two workers could get at best).
 
 Run from the repository root: ``.venv/bin/python scripts/bench_sweep.py``.
 """
@@ -25,6 +28,23 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 RATE = re.compile(r"sweep: (\d+) rows in ([\d.]+) s: ([\d.]+) rows/s, ([\d.]+) points/s")
+
+
+_SPIN = ("import time; t = time.perf_counter(); x = 0\n"
+         "for i in range(3_000_000): x += i\n"
+         "print(time.perf_counter() - t)")
+
+
+def parallel_factor() -> float:
+    """Throughput of two CPU-bound processes at once over one alone (2.0: two free cores)."""
+    def spin(n: int) -> list[float]:
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN], stdout=subprocess.PIPE,
+                                  text=True) for _ in range(n)]
+        return [float(p.communicate()[0]) for p in procs]
+
+    alone = spin(1)[0]
+    pair = spin(2)
+    return 2 * alone / statistics.mean(pair)
 
 
 def one_run(workers: int, grid: list[str], iterations: int, duration: float,
@@ -60,23 +80,28 @@ def main(argv: list[str] | None = None) -> int:
     print(f"grid {' '.join(grid)} | trials 0..{args.iterations} of {args.duration:g} s | "
           f"{os.cpu_count()} cores | python {sys.version.split()[0]}")
     rates: dict[int, list[float]] = {w: [] for w in args.workers}
-    loads: dict[int, list[float]] = {w: [] for w in args.workers}
+    factors: list[float] = []
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         for rep in range(args.repeats):
-            for w in args.workers:
+            # Alternate the order, so that a drift of the machine's load hits both alike.
+            for w in args.workers if rep % 2 == 0 else args.workers[::-1]:
+                factor = parallel_factor()
+                factors.append(factor)
                 load = os.getloadavg()[0]
                 pps, secs, wall = one_run(w, grid, args.iterations, args.duration,
                                           args.config, Path(tmp) / f"r{rep}w{w}")
                 rates[w].append(pps)
-                loads[w].append(load)
                 print(f"run {rep + 1} workers {w}: {pps:6.2f} points/s  (compute {secs:5.1f} s,"
-                      f" command {wall:5.1f} s, load average before {load:.2f})", flush=True)
+                      f" command {wall:5.1f} s; before it: load average {load:.1f}, machine "
+                      f"parallel factor {factor:.2f})", flush=True)
     base = statistics.median(rates[args.workers[0]])
     print(f"\n{'workers':>7}  {'points/s (median)':>17}  {'speed-up':>8}  runs")
     for w in args.workers:
         med = statistics.median(rates[w])
         runs = " ".join(f"{r:.2f}" for r in rates[w])
         print(f"{w:>7}  {med:17.2f}  {med / base:8.2f}  {runs}")
+    print(f"machine parallel factor (two spinning processes / one): median "
+          f"{statistics.median(factors):.2f}, range {min(factors):.2f}-{max(factors):.2f}")
     return 0
 
 

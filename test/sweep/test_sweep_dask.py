@@ -232,3 +232,29 @@ def test_bad_input_exits_2_before_any_task(tmp_path: Path, extra: list[str],
     assert res.returncode == 2
     assert res.stderr.count("\n") == 1 and needle in res.stderr, res.stderr
     assert not (tmp_path / "s").exists()  # nothing written, no cluster started
+
+
+@pytest.mark.slow
+def test_optuna_search_keeps_its_study_and_resumes(tmp_path: Path) -> None:
+    import optuna
+
+    out = tmp_path / "search"
+    args = [*SHORT, "--workers", "1", "--out", str(out), "--search", "optuna",
+            "--param", "learning.gamma=0.1:1.2", "--param", "controller.kp=4,8",
+            "--objective", "trials@0.01"]
+    first = _sweep([*args, "--n", "3"])
+    assert first.returncode == 0, first.stderr
+    assert len(_rows(out / "results.csv")) == 3
+    again = _sweep([*args, "--n", "5"])
+    assert again.returncode == 0, again.stderr
+    assert "3 rows already in results.csv, 2 rows to run" in again.stdout
+    assert len(ROW.findall(again.stdout)) == 2
+    rows = _rows(out / "results.csv")
+    assert len({r["point_id"] for r in rows}) == 5
+    storage = f"sqlite:///{out / 'optuna.db'}"
+    (name,) = optuna.get_all_study_names(storage)
+    study = optuna.load_study(study_name=name, storage=storage)
+    assert [t.state.name for t in study.trials] == ["COMPLETE"] * 5
+    # The study's values are the rows' objectives: trials to reach 0.01 rad, 0..3.
+    assert {t.value for t in study.trials} <= {0.0, 1.0, 2.0, 3.0}
+    assert (out / "best.yaml").exists()
