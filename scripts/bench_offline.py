@@ -110,7 +110,8 @@ def profile_trial(exp: Experiment, top: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", type=Path, default=REPO / "config" / "paper.yaml")
-    ap.add_argument("--trials", type=int, default=2, help="trials timed (default 2)")
+    ap.add_argument("--trials", type=int, default=3,
+                    help="trials timed, each beside its floors (default 3)")
     ap.add_argument("--duration", type=float, default=20.0, help="trial length [s]")
     ap.add_argument("--full", action="store_true", help="also time the 11-trial run_offline")
     ap.add_argument("--profile", action="store_true", help="cProfile one trial")
@@ -129,21 +130,28 @@ def main(argv: list[str] | None = None) -> int:
           f"{exp.n_samples} steps per trial at {exp.rate:g} Hz | python {sys.version.split()[0]}"
           f" | pinocchio {pin.__version__}")
 
-    # The loop and its floors interleaved, so that a neighbour's load hits them alike.
+    # The loop and its floors interleaved trial by trial, each ratio taken between
+    # neighbours, so that a neighbour's load (this machine is shared) hits both alike.
     steps = max(2000, exp.n_samples)
-    rate, secs = bench_offline_loop(exp, args.trials)
-    floor = bench_euler_floor(exp, steps)
-    aba_only = bench_aba_floor(exp, steps)
+    rates, floors, abas, ratios = [], [], [], []
+    for _ in range(args.trials):
+        rate, _secs = bench_offline_loop(exp, 1)
+        floor = bench_euler_floor(exp, steps)
+        aba_only = bench_aba_floor(exp, steps)
+        rates.append(rate)
+        floors.append(floor)
+        abas.append(aba_only)
+        ratios.append(rate / floor)
+    rate, floor, aba_only = (float(np.median(x)) for x in (rates, floors, abas))
     print(f"offline loop (Experiment.run_trial): {rate:12,.0f} steps/s  "
-          f"({args.trials} x {args.duration:g} s trials in {secs:.2f} s; "
-          f"{1e6 / rate:.1f} us/step)")
+          f"(median of {args.trials} trials of {args.duration:g} s; {1e6 / rate:.1f} us/step)")
     print(f"floor ({substeps} x pinocchio.aba + semi-implicit Euler/step): {floor:10,.0f} "
           f"steps/s  ({1e6 / floor:.1f} us/step)")
     print(f"  ({substeps} x pinocchio.aba alone/step: {aba_only:10,.0f} steps/s, "
           f"{1e6 / aba_only:.1f} us/step)")
-    print(f"ratio offline / floor:               {rate / floor:12.3f}  "
-          f"(overhead {1e6 / rate - 1e6 / floor:.1f} us/step; to aba alone "
-          f"{rate / aba_only:.3f})")
+    print(f"ratio offline / floor:               {float(np.median(ratios)):12.3f}  "
+          f"(median of trial-by-trial ratios {' '.join(f'{r:.3f}' for r in ratios)}; "
+          f"to aba alone {rate / aba_only:.3f})")
     print(f"projected paper run ({PAPER_STEPS:,} steps): {PAPER_STEPS / rate:8.1f} s wall")
     pps = bench_points(cfg, args.point_iterations, args.point_duration, args.points)
     print(f"sweep points per second, one core (trials 0..{args.point_iterations} of "
