@@ -13,7 +13,9 @@ Prints
 * sweep points per second on one core: ``run_offline`` of a point of ``--point-iterations``
   and ``--point-duration`` (what one Dask worker of ``scripts/sweep.py`` does per row);
 * with ``--full``, the measured wall time of the whole 11-trial ``run_offline``;
-* with ``--profile``, the top functions of a cProfile of one trial.
+* with ``--profile``, the top functions of a cProfile of one trial;
+* with ``--ensemble B``, ``pinocchio.abaInParallel`` over a ``ModelPool`` on a batch of B
+  states (1 and 2 threads) against B single ``pinocchio.aba`` calls, interleaved.
 
 Run from the repository root: ``.venv/bin/python scripts/bench_offline.py [--full]``
 (with ``PYTHONPATH=ilc_ros`` to measure the source tree rather than the installed copy).
@@ -96,6 +98,33 @@ def bench_points(cfg: dict, iterations: int, duration: float, points: int) -> fl
     return points / (time.perf_counter() - t0)
 
 
+def bench_ensemble(exp: Experiment, batch: int, rounds: int = 3) -> list[str]:
+    """Per-state cost of ``abaInParallel`` on ``batch`` states against single calls."""
+    plant = exp.make_plant()
+    model, data = plant.model.model, plant.model.data
+    q, v, tau = exp.ref.q[0].copy(), exp.ref.qd[0].copy(), exp.tau_id[0].copy()
+    pool = pin.ModelPool(model, 2)
+    big = [np.asfortranarray(np.tile(x[:, None], (1, batch))) for x in (q, v, tau)]
+    acc = np.asfortranarray(np.zeros((model.nv, batch)))
+    n = 100 * batch
+    lines = []
+    for r in range(rounds):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            pin.aba(model, data, q, v, tau)
+        single = (time.perf_counter() - t0) / n
+        per = []
+        for threads in (1, 2):
+            t0 = time.perf_counter()
+            for _ in range(n // batch):
+                pin.abaInParallel(threads, pool, *big, acc)
+            per.append((time.perf_counter() - t0) / n)
+        lines.append(f"round {r + 1}: single aba {single * 1e6:.2f} us/state; abaInParallel "
+                     f"of {batch}: 1 thread {per[0] * 1e6:.2f} us ({single / per[0]:.2f} x), "
+                     f"2 threads {per[1] * 1e6:.2f} us ({single / per[1]:.2f} x)")
+    return lines
+
+
 def profile_trial(exp: Experiment, top: int) -> str:
     plant, pd = exp.make_plant(), exp.make_pd()
     prof = cProfile.Profile()
@@ -115,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="trial length [s]")
     ap.add_argument("--full", action="store_true", help="also time the 11-trial run_offline")
     ap.add_argument("--profile", action="store_true", help="cProfile one trial")
+    ap.add_argument("--ensemble", type=int, default=0, metavar="B",
+                    help="also time abaInParallel on B states against single aba calls")
     ap.add_argument("--top", type=int, default=25, help="profile lines to print")
     ap.add_argument("--point-iterations", type=int, default=2,
                     help="sweep point: trials 0..N (default 2)")
@@ -164,6 +195,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"measured run_offline, trials 0..{len(res.rmse) - 1} of "
               f"{cfg['trial']['duration']:g} s: {wall:8.1f} s wall")
         print("  trial 10 rmse [rad]: " + " ".join(f"{x:.6f}" for x in res.rmse[-1]))
+
+    if args.ensemble:
+        print("\n".join(bench_ensemble(exp, args.ensemble)))
 
     if args.profile:
         print()

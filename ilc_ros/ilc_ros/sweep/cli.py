@@ -159,6 +159,13 @@ def main(argv: list[str] | None = None) -> int:
           f"{plan.seeds} seed(s) | trials 0..{plan.iterations} of "
           f"{plan.base_cfg['trial']['duration']:g} s | out {out}", flush=True)
     print(f"sweep: {on_disk} rows already in results.csv, {todo} rows to run", flush=True)
+    pl = plan.base_cfg["plant"]
+    random_parts = pl["sensor_noise"] or pl["velocity_noise"] or any(pl["noise_torque_std"])
+    if plan.seeds > 1 and not random_parts and not any(
+            k in ("plant.sensor_noise", "plant.velocity_noise", "plant.noise_torque_std")
+            for k in plan.keys):
+        print("sweep: note: the plant has no random part (plant.sensor_noise, "
+              "velocity_noise, noise_torque_std): every seed gives the same rows", flush=True)
     t_start = time.perf_counter()
     stats = {"rows": 0, "t0": t_start, "builds": 0}
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 import re
-import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from typing import Any, Protocol
@@ -139,8 +138,3 @@ def run_rows(client: Any, driver: Driver, window: int,
         count += 1
         fill()
     return count
-
-
-def wall_clock() -> float:
-    """Seconds, for progress and rates."""
-    return time.perf_counter()
