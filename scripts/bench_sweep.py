@@ -11,6 +11,11 @@ The control, measured before every run: the machine's own parallel factor just t
 throughput of two CPU-bound Python processes side by side over that of one alone (2.0 on
 two idle cores; what any two workers could get at best).
 
+With ``--paired N`` it also runs, on one embedded cluster of two workers, N pairs of the
+same rows: all pinned to one worker, then spread over both, back to back (a few seconds
+apart, so that the machine's load drifts little between the two halves of a pair), and
+prints the median of the pairs' speed-ups.
+
 Run from the repository root: ``.venv/bin/python scripts/bench_sweep.py``.
 """
 
@@ -66,6 +71,35 @@ def one_run(workers: int, grid: list[str], iterations: int, duration: float,
     return float(m.group(4)), float(m.group(2)), wall
 
 
+def paired(pairs: int, grid: list[str], iterations: int, duration: float,
+           config: Path) -> list[float]:
+    """Speed-ups of two workers over one, each from a pair of back-to-back batches."""
+    from ilc_ros.sweep.execute import open_client
+    from ilc_ros.sweep.plan import Plan
+    from ilc_ros.sweep.space import grid_points, parse_param
+    from ilc_ros.sweep.task import run_point
+
+    plan = Plan(config, [f"trial.iterations={iterations}", f"trial.duration={duration}"],
+                [parse_param(p) for p in grid])
+    tasks = [t for pt in grid_points(plan.params) for t in plan.tasks(pt, set())]
+    out = []
+    with open_client(None, 2) as (client, _threads, _where):
+        workers = sorted(client.scheduler_info(n_workers=-1)["workers"])
+        for i in range(pairs):
+            secs = []
+            for mode, allowed in (("one", workers[:1]), ("two", workers)):
+                t0 = time.perf_counter()
+                futs = [client.submit(run_point, t, key=f"{t.key}-{i}-{mode}", pure=False,
+                                      workers=allowed, allow_other_workers=False)
+                        for t in tasks]
+                client.gather(futs)
+                secs.append(time.perf_counter() - t0)
+            out.append(secs[0] / secs[1])
+            print(f"pair {i + 1}: one worker {len(tasks) / secs[0]:.2f} points/s, two "
+                  f"{len(tasks) / secs[1]:.2f} points/s: {secs[0] / secs[1]:.2f} x", flush=True)
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", type=Path, default=REPO / "config" / "paper.yaml")
@@ -75,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--duration", type=float, default=5.0)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--paired", type=int, default=0, metavar="N",
+                    help="also N back-to-back pairs on one two-worker cluster")
     args = ap.parse_args(argv)
     grid = args.param or ["controller.kp=4,6,8,10", "learning.gamma=0.2,0.4"]
     print(f"grid {' '.join(grid)} | trials 0..{args.iterations} of {args.duration:g} s | "
@@ -94,14 +130,20 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"run {rep + 1} workers {w}: {pps:6.2f} points/s  (compute {secs:5.1f} s,"
                       f" command {wall:5.1f} s; before it: load average {load:.1f}, machine "
                       f"parallel factor {factor:.2f})", flush=True)
-    base = statistics.median(rates[args.workers[0]])
-    print(f"\n{'workers':>7}  {'points/s (median)':>17}  {'speed-up':>8}  runs")
-    for w in args.workers:
-        med = statistics.median(rates[w])
-        runs = " ".join(f"{r:.2f}" for r in rates[w])
-        print(f"{w:>7}  {med:17.2f}  {med / base:8.2f}  {runs}")
-    print(f"machine parallel factor (two spinning processes / one): median "
-          f"{statistics.median(factors):.2f}, range {min(factors):.2f}-{max(factors):.2f}")
+    if args.repeats > 0:
+        base = statistics.median(rates[args.workers[0]])
+        print(f"\n{'workers':>7}  {'points/s (median)':>17}  {'speed-up':>8}  runs")
+        for w in args.workers:
+            med = statistics.median(rates[w])
+            runs = " ".join(f"{r:.2f}" for r in rates[w])
+            print(f"{w:>7}  {med:17.2f}  {med / base:8.2f}  {runs}")
+    if factors:
+        print(f"machine parallel factor (two spinning processes / one): median "
+              f"{statistics.median(factors):.2f}, range {min(factors):.2f}-{max(factors):.2f}")
+    if args.paired:
+        ups = paired(args.paired, grid, args.iterations, args.duration, args.config)
+        print(f"paired: two workers / one, median {statistics.median(ups):.2f} x "
+              f"(range {min(ups):.2f}-{max(ups):.2f}, {len(ups)} pairs)")
     return 0
 
 
