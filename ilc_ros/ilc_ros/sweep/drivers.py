@@ -130,6 +130,10 @@ class OptunaDriver:
         for ft in running:
             if not _dead(str(ft.user_attrs.get("owner", ""))):
                 continue
+            if any(p.key not in ft.params for p in self.plan.params):
+                # Killed between ask and suggest: no point was ever run for it.
+                self.study.tell(ft.number, state=self.optuna.trial.TrialState.FAIL)
+                continue
             point = {p.key: _external(p, ft.params[p.key]) for p in self.plan.params}
             pid = self.plan.point_id(point)
             seeds = {s for s in self.plan.seed_values() if (pid, s) not in self.done}
@@ -159,10 +163,10 @@ class OptunaDriver:
             if self.remaining() <= 0:
                 return None
             trial = self.study.ask()
+            trial.set_user_attr("owner", _owner())  # first: a later resume can tell it died
             point = {p.key: _suggest(trial, p) for p in self.plan.params}
             pid = self.plan.point_id(point)
             trial.set_user_attr("point_id", pid)
-            trial.set_user_attr("owner", _owner())
             # Rows of this point on disk count; rows of it already queued or running (the
             # sampler may propose a point twice) are waited for, not run again.
             seeds = {s for s in self.plan.seed_values() if (pid, s) not in self.done}

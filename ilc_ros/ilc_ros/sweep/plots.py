@@ -105,6 +105,7 @@ def plot_sweep(out: Path, points: list[PointScore], keys: list[str],
                objective: Objective, best: int = 5) -> list[Path]:
     """Write ``objective.png`` and ``learning.png`` to ``out``; returns the paths."""
     import matplotlib
+    import matplotlib.ticker
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -135,6 +136,7 @@ def plot_sweep(out: Path, points: list[PointScore], keys: list[str],
         for s, c in enumerate(p.curves):
             ax.plot(range(len(c)), c, color=f"C{i}", lw=1.5, label=label if s == 0 else None)
     ax.set_yscale("log")
+    ax.xaxis.set_major_locator(matplotlib.ticker.MaxNLocator(integer=True))
     ax.set_xlabel("trial")
     ax.set_ylabel("worst-joint RMSE [rad]")
     ax.set_title(f"learning curves: the best {min(best, len(ranked))} points in colour",

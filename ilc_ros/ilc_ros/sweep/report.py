@@ -106,9 +106,10 @@ def summary_lines(points: list[PointScore], keys: list[str], objective: Objectiv
         cells = "  ".join(_short(p.point[k]).rjust(w) for k, w in zip(keys, widths,
                                                                       strict=True))
         val = f"{p.value:12.6g}" if p.ok else f"{'-':>12}"
-        wl = np.asarray(p.worst_last, dtype=float)
-        wl_text = f"{np.nanmean(wl):16.6g}" if np.isfinite(wl).any() else f"{'-':>16}"
-        status = "ok" if p.ok else f"failed: {p.reasons[0] if p.reasons else 'no score'}"
+        wl = np.asarray(p.worst_last, dtype=float)  # a failed seed's trial was cut short
+        wl_text = f"{np.mean(wl):16.6g}" if p.ok else f"{'-':>16}"
+        why = p.reasons[0] if p.reasons else "no score"
+        status = "ok" if p.ok else f"failed: {why if len(why) <= 100 else why[:99] + '…'}"
         lines.append(f"{i:>4}  {cells}  {val}  {wl_text}  {len(p.seeds):>5}  {status}")
     failed = [p for p in ranked if not p.ok]
     n_ok = len(points) - len(failed)
