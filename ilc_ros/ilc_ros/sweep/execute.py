@@ -91,7 +91,12 @@ def open_client(scheduler: str | None, workers: int) -> Iterator[tuple[Any, int,
         info = client.scheduler_info(n_workers=-1)["workers"]
         threads = sum(int(w.get("nthreads", 1)) for w in info.values()) or 1
         where = "embedded LocalCluster" if scheduler is None else f"scheduler {scheduler}"
-        yield client, threads, f"{where}, {len(seen)} workers, {threads} threads"
+        where = f"{where}, {len(seen)} workers, {threads} threads"
+        if threads > len(info):
+            # Rows hold the GIL: threads of one worker take turns, they do not add speed.
+            where += (" (note: workers with several threads run rows one at a time each; "
+                      "start them with 'dask worker --nworkers N --nthreads 1')")
+        yield client, threads, where
     finally:
         client.close()
         if cluster is not None:
