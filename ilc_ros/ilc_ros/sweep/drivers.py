@@ -33,20 +33,23 @@ class ListDriver:
 
     def __init__(self, plan: Plan, points: list[dict[str, Any]],
                  done: set[tuple[str, int]]) -> None:
-        self._queue: list[PointTask] = []
+        self.plan = plan
+        # (point, seed) of each row to run; each row's configuration is resolved only when
+        # it is handed out, so a big grid starts at once.
+        self._queue: list[tuple[dict[str, Any], int]] = []
         seen = set(done)
         for point in points:
             # Two points may resolve to one configuration (kp=8 and kp=[8,8,8,8]; a
             # random search drawing a point twice): its rows run once.
-            for task in plan.tasks(point, seen):
-                seen.add((task.point_id, task.seed))
-                self._queue.append(task)
+            for seed in plan.missing(point, seen):
+                seen.add((plan.point_id(point), seed))
+                self._queue.append((point, seed))
         self._queue.reverse()
         self.total = len(self._queue)
 
     def next_task(self) -> PointTask | None:
         """The next row to run, or None when all are handed out."""
-        return self._queue.pop() if self._queue else None
+        return self.plan.task(*self._queue.pop()) if self._queue else None
 
     def finished(self, task: PointTask, result: dict[str, Any]) -> None:
         """Nothing to do: the row is on disk."""

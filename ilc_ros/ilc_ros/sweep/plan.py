@@ -8,6 +8,7 @@ reports it, naming the key, and a row's configuration is one the runner accepts.
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import json
 from collections.abc import Iterable
@@ -15,7 +16,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.core.config import load_config
+import yaml
+
+from ilc_ros.core.config import apply_override, load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.sweep.space import Param, point_overrides
 from ilc_ros.sweep.task import PointTask
@@ -50,7 +53,11 @@ class Plan:
     base_cfg: dict[str, Any] = field(init=False)
 
     def __post_init__(self) -> None:
-        self.base_cfg = load_config(self.config, self.base)
+        self.base_cfg = load_config(self.config, self.base)  # reports a bad file or --set
+        # The file parsed once: each point is the loader's own steps on a copy of it
+        # (apply_override for every override, then validate_config), as load_config does.
+        self._raw = yaml.safe_load(Path(self.config).read_text()) or {}
+        self._dir = Path(self.config).resolve().parent
         self._ids: dict[str, str] = {}
 
     @property
@@ -82,7 +89,10 @@ class Plan:
             Naming the key, if a value is not allowed for it.
         """
         extra = [] if seed is None else [f"seed={seed}"]
-        return load_config(self.config, [*self.base, *point_overrides(point), *extra])
+        raw = copy.deepcopy(self._raw)
+        for assignment in [*self.base, *point_overrides(point), *extra]:
+            apply_override(raw, assignment)
+        return validate_config(raw, self._dir)
 
     def point_id(self, point: dict[str, Any]) -> str:
         """A point's identity: a hash of its resolved configuration at the base seed.
@@ -92,17 +102,26 @@ class Plan:
         """
         text = json.dumps(point, sort_keys=True)
         if text not in self._ids:
-            cfg = self.resolve(point)
-            doc = {k: v for k, v in cfg.items() if k not in ("name", "description")}
-            blob = json.dumps(doc, sort_keys=True, default=str).encode()
-            self._ids[text] = hashlib.sha1(blob).hexdigest()[:12]
+            self._remember(text, self.resolve(point))
         return self._ids[text]
+
+    def _remember(self, text: str, cfg: dict[str, Any]) -> None:
+        doc = {k: v for k, v in cfg.items() if k not in ("name", "description")}
+        blob = json.dumps(doc, sort_keys=True, default=str).encode()
+        self._ids[text] = hashlib.sha1(blob).hexdigest()[:12]
 
     def tasks(self, point: dict[str, Any], done: set[tuple[str, int]]) -> list[PointTask]:
         """The rows of ``point`` not yet in ``done``."""
+        return [self.task(point, s) for s in self.missing(point, done)]
+
+    def missing(self, point: dict[str, Any], done: set[tuple[str, int]]) -> list[int]:
+        """The seeds of ``point`` whose rows are not in ``done``."""
         pid = self.point_id(point)
-        return [PointTask(pid, s, self.resolve(point, s), point)
-                for s in self.seed_values() if (pid, s) not in done]
+        return [s for s in self.seed_values() if (pid, s) not in done]
+
+    def task(self, point: dict[str, Any], seed: int) -> PointTask:
+        """The row of ``point`` at ``seed``, its configuration resolved."""
+        return PointTask(self.point_id(point), seed, self.resolve(point, seed), point)
 
     def preflight(self, points: Iterable[dict[str, Any]]) -> int:
         """Check every point before any task is submitted; returns how many were checked.
@@ -123,6 +142,7 @@ class Plan:
         count = 0
         for point in points:
             cfg = self.resolve(point)
+            self._remember(json.dumps(point, sort_keys=True), cfg)  # its id, for later
             count += 1
             shape = json.dumps([cfg[s] for s in _STRUCTURAL]
                                + [cfg["plant"]["payload_frame"], cfg["plant"]["payload_mass"] > 0,
