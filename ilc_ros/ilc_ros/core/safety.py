@@ -1,23 +1,27 @@
-"""The trial's safety envelope: when a trial must be aborted (ISSUE #5, ARCHITECTURE §5).
+"""Safety rules: when a trial is aborted, when a contributor is dead, which samples are admitted.
 
 A trial is aborted when the measured tracking error exceeds ``safety.max_tracking_error``
 on a joint, or a joint comes closer to a position limit than ``safety.limit_margin``.
 An aborted trial never updates the ILC memory; the arm is then held (PD plus gravity
 at the position where the hold began), which the mixer does in real time and on
 hardware. The offline runner and the PD node call the same :meth:`Envelope.check`, so
-lockstep and offline abort at the same sample.
+lockstep and offline abort at the same sample. :class:`StateGuard` admits a
+``/joint_states`` sample only when a controller may act on it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray, as_vector
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, IlcValueError
+from ilc_ros.core.joints import JointMap
 
-__all__ = ["Envelope", "Watchdog"]
+__all__ = ["Envelope", "Watchdog", "JointSample", "StateGuard"]
 
 
 @dataclass(frozen=True)
@@ -165,3 +169,91 @@ class Watchdog:
                 first = self.waiting[k]
                 found.append((k, now - (since if first is None else first)))
         return found
+
+
+class JointSample(Protocol):
+    """One joint-state sample's fields (``transport.cdr.RawJointState`` is one)."""
+
+    @property
+    def ns(self) -> int:
+        """Stamp [ns]."""
+
+    @property
+    def name(self) -> Sequence[str]:
+        """Joint names, in the message's order."""
+
+    @property
+    def position(self) -> Sequence[float]:
+        """[rad], one per name."""
+
+    @property
+    def velocity(self) -> Sequence[float]:
+        """[rad/s], one per name or none."""
+
+    @property
+    def effort(self) -> Sequence[float]:
+        """[N·m], one per name or none."""
+
+
+class StateGuard:
+    """Admits a ``/joint_states`` sample only when a controller may act on it.
+
+    Parameters
+    ----------
+    joints : sequence of str
+        Configured order; names are matched, so a broadcaster's own order is fine.
+    lower, upper : (n,) ndarray [rad]
+        Joint limits. A position beyond them by more than ``margin`` is not a reading a
+        real arm can give, so it is rejected (an absurd value would otherwise wind up the
+        PD's velocity filter for many samples).
+    speed : (n,) ndarray [rad/s]
+        Largest plausible ``|velocity|``; zeros or non-finite entries mean no bound.
+    margin : float [rad]
+
+    Notes
+    -----
+    Stamps may repeat (the simulated plant resends an unanswered sample) but never go
+    backwards: a stamp older than the last admitted one is rejected, across trials too,
+    since every trial's grid starts after the previous one ends.
+    """
+
+    def __init__(self, joints: Sequence[str], lower: FloatArray, upper: FloatArray,
+                 speed: FloatArray, margin: float = 0.5) -> None:
+        self.jmap = JointMap(joints)
+        self.lo = np.asarray(lower, dtype=np.float64) - margin
+        self.hi = np.asarray(upper, dtype=np.float64) + margin
+        sp = np.asarray(speed, dtype=np.float64)
+        self.speed = np.where(np.isfinite(sp) & (sp > 0), sp, np.inf)
+        self.last_ns = -1
+
+    def take(self, msg: JointSample, velocity: bool = True
+             ) -> tuple[int, FloatArray, FloatArray | None]:
+        """``(stamp [ns], q (n,) [rad], v (n,) [rad/s] or None)`` of an admissible sample.
+
+        Raises
+        ------
+        IlcShapeError
+            A configured joint is missing, or a field's length differs from the names'.
+        IlcValueError
+            Non-finite or implausible values, or a stamp older than the last admitted one.
+        """
+        ns = msg.ns
+        if ns < self.last_ns:
+            raise IlcValueError(f"stamp {ns} ns is older than the last sample's "
+                                f"{self.last_ns} ns")
+        q = self.jmap.take(msg.name, msg.position, "position")
+        if np.any(q < self.lo) or np.any(q > self.hi):
+            raise IlcValueError(f"position {np.array2string(q, precision=3)} rad outside "
+                                f"the joint limits by more than the margin")
+        # Every field present is checked, used or not: a message with inf in a field
+        # this node ignores is still a malformed message.
+        v = None
+        if velocity or len(msg.velocity):
+            v = self.jmap.take(msg.name, msg.velocity, "velocity")
+            if np.any(np.abs(v) > self.speed):
+                raise IlcValueError(f"velocity {np.array2string(v, precision=3)} rad/s "
+                                    f"beyond the plausible {self.speed}")
+        if len(msg.effort):
+            self.jmap.take(msg.name, msg.effort, "effort")
+        self.last_ns = ns
+        return ns, q, v if velocity else None

@@ -25,11 +25,13 @@ from rclpy.task import Future
 from sensor_msgs.msg import JointState
 
 from ilc_ros import topics
-from ilc_ros.conversions import StateGuard, parse_joint_state
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.config import SCHEMA, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.model import RobotModel
+from ilc_ros.core.safety import StateGuard
+from ilc_ros.transport.cdr import JointStateReader
+from ilc_ros.transport.messages import raw_joint_state
 
 __all__ = [
     "STATE_QOS", "LATCHED_QOS", "EVENT_QOS", "MODES", "IlcNode", "spin_nodes", "node_main",
@@ -108,6 +110,8 @@ class IlcNode(Node):
         self.joints: list[str] = list(self.cfg["robot"]["joints"])
         self.rejected: dict[str, int] = {}
         self._reject_logged: dict[str, float] = {}
+        #: this node's CDR reader (its name-block memory is the node's own)
+        self.cdr = JointStateReader()
 
     def reject(self, what: str, exc: Exception) -> None:
         """Count a rejected input and log it, at most once a second per input.
@@ -123,7 +127,7 @@ class IlcNode(Node):
             self.get_logger().warn(f"rejected {what}: {exc} ({n} so far)")
 
     def state_guard(self, model: RobotModel) -> StateGuard:
-        """A :class:`~ilc_ros.conversions.StateGuard` for ``robot.*`` and ``model``'s limits."""
+        """A :class:`~ilc_ros.core.safety.StateGuard` for ``robot.*`` and ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
 
     def admit_state(self, guard: StateGuard, msg: JointState | bytes, velocity: bool = True
@@ -134,8 +138,8 @@ class IlcNode(Node):
         None only when ``velocity`` is False (see :meth:`StateGuard.take`).
         """
         try:
-            ns, q, v = guard.take(parse_joint_state(msg) if isinstance(msg, bytes) else msg,
-                                  velocity=velocity)
+            sample = self.cdr.parse(msg) if isinstance(msg, bytes) else raw_joint_state(msg)
+            ns, q, v = guard.take(sample, velocity=velocity)
         except IlcError as exc:
             self.reject(topics.JOINT_STATES, exc)
             return None

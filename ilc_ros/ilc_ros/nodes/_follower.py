@@ -16,17 +16,13 @@ from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    JointStateWriter,
-    cdr_stamp_ns,
-    event_msg,
-    reference_table,
-    stamp_ns,
-)
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
 from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
+from ilc_ros.transport.cdr import JointStateWriter, cdr_stamp_ns
+from ilc_ros.transport.messages import reference_table, stamp_ns
+from ilc_ros.transport.protocol import event_msg
 
 __all__ = ["TrialFollower", "FeedforwardFollower"]
 

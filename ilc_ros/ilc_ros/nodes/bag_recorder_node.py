@@ -32,11 +32,12 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import cdr_stamp_ns, event_msg, parse_event
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
+from ilc_ros.transport.cdr import cdr_stamp_ns
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
           "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,

@@ -22,20 +22,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    CommandWriter,
-    JointMap,
-    JointStateWriter,
-    event_msg,
-    parse_event,
-    parse_joint_state,
-)
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_model
+from ilc_ros.core.joints import JointMap
 from ilc_ros.core.safety import Watchdog
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 SOURCES = (topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC)
 _ID, _FB, _ILC = range(3)
@@ -71,7 +66,7 @@ class EffortMixerNode(IlcNode):
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         for k, topic in enumerate(SOURCES):
-            self.create_subscription(JointState, topic,  # raw: see parse_joint_state
+            self.create_subscription(JointState, topic,  # raw: see JointStateReader
                                      lambda m, k=k: self.on_contribution(k, m), STATE_QOS,
                                      raw=True)
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
@@ -133,7 +128,7 @@ class EffortMixerNode(IlcNode):
 
     def on_contribution(self, k: int, data: bytes) -> None:
         try:
-            msg = parse_joint_state(data)
+            msg = self.cdr.parse(data)
             ns, tau = msg.ns, self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
             self.reject(SOURCES[k], exc)

@@ -16,13 +16,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import parse_event
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import inverse_dynamics_table
 from ilc_ros.core.experiment import build_model
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
 from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.transport.protocol import parse_event
 
 
 class IdControllerNode(FeedforwardFollower):

@@ -17,23 +17,17 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    JointMap,
-    array_crc,
-    event_msg,
-    feedforward_from_msg,
-    feedforward_msg,
-    parse_event,
-    parse_joint_state,
-)
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
+from ilc_ros.core.joints import JointMap
 from ilc_ros.core.learning import LearningLaw
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
 from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.transport.messages import array_crc, feedforward_from_msg, feedforward_msg
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 #: After the end event, wait this long [s] for the last sample's feedback (what follows
 #: it in stamp order is then in); on hardware the last grid sample may never be answered.
@@ -102,7 +96,7 @@ class IlcControllerNode(FeedforwardFollower):
         if tr is None or fb is None:
             return
         try:
-            msg = parse_joint_state(data)
+            msg = self.cdr.parse(data)
             loc = tr.locate(msg.ns)
             if loc is None:
                 return

@@ -23,16 +23,6 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    NS,
-    array_crc,
-    event_msg,
-    feedforward_from_msg,
-    feedforward_msg,
-    ns_time,
-    parse_event,
-    reference_msg,
-)
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
@@ -41,6 +31,15 @@ from ilc_ros.core.metrics import score
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.nodes._hardware import HardwarePhase
 from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
+from ilc_ros.transport.cdr import NS
+from ilc_ros.transport.messages import (
+    array_crc,
+    feedforward_from_msg,
+    feedforward_msg,
+    ns_time,
+    reference_msg,
+)
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)

@@ -12,12 +12,12 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, parse_event
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import TrialFollower
 from ilc_ros.nodes._trial import TrialClock
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 
 class PdControllerNode(TrialFollower):

@@ -36,22 +36,14 @@ from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import (
-    NS,
-    JointStateWriter,
-    cdr_stamp_ns,
-    event_msg,
-    feedforward_msg,
-    parse_event,
-    parse_float64_array,
-    reference_table,
-    stamp_ns,
-)
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcError, IlcValueError
 from ilc_ros.core.experiment import build_model, build_plant
 from ilc_ros.core.timing import HoldStepper
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.transport.cdr import NS, JointStateWriter, cdr_stamp_ns, parse_float64_array
+from ilc_ros.transport.messages import feedforward_msg, reference_table, stamp_ns
+from ilc_ros.transport.protocol import event_msg, parse_event
 
 
 class SimPlantNode(IlcNode):

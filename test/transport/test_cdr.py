@@ -1,4 +1,4 @@
-"""The CDR readers and writers of conversions.py against rclpy's own (de)serialisation."""
+"""The CDR readers and writers of transport.cdr against rclpy's own (de)serialisation."""
 
 from __future__ import annotations
 
@@ -6,16 +6,18 @@ import random
 
 import numpy as np
 import pytest
-from ilc_ros.conversions import (
+from ilc_ros.core.errors import IlcShapeError, IlcValueError
+from ilc_ros.core.joints import JointMap
+from ilc_ros.core.safety import StateGuard
+from ilc_ros.transport.cdr import (
     CommandWriter,
-    JointMap,
+    JointStateReader,
     JointStateWriter,
-    StateGuard,
     cdr_stamp_ns,
     parse_float64_array,
     parse_joint_state,
 )
-from ilc_ros.core.errors import IlcShapeError, IlcValueError
+from ilc_ros.transport.messages import raw_joint_state
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
@@ -37,11 +39,12 @@ def _random_state(rng: random.Random) -> JointState:
 
 def test_parse_equals_the_message_it_was_serialised_from() -> None:
     rng = random.Random(7)
+    reader = JointStateReader()
     for _ in range(2000):
         m = _random_state(rng)
         data = serialize_message(m)
         for _ in range(2):  # the second parse reuses the decoded name block
-            r = parse_joint_state(data)
+            r = reader.parse(data)
             assert r.ns == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
             assert cdr_stamp_ns(data) == r.ns
             assert list(r.name) == list(m.name)
@@ -52,8 +55,21 @@ def test_parse_equals_the_message_it_was_serialised_from() -> None:
 def test_a_changed_name_block_is_decoded_again() -> None:
     a, b = JointState(), JointState()
     a.name, b.name = ["joint1", "joint2"], ["joint1", "jointX"]
-    assert parse_joint_state(serialize_message(a)).name == ("joint1", "joint2")
-    assert parse_joint_state(serialize_message(b)).name == ("joint1", "jointX")
+    reader = JointStateReader()
+    assert reader.parse(serialize_message(a)).name == ("joint1", "joint2")
+    assert reader.parse(serialize_message(b)).name == ("joint1", "jointX")
+    assert reader.parse(serialize_message(a)).name == ("joint1", "joint2")
+
+
+def test_readers_do_not_share_their_name_memory() -> None:
+    # Nodes composed in one process each hold a reader: one's cache is not another's.
+    a, b = JointState(), JointState()
+    a.name, b.name = ["joint1", "joint2"], ["joint1", "jointX"]
+    r1, r2 = JointStateReader(), JointStateReader()
+    r1.parse(serialize_message(a))
+    assert r2.parse(serialize_message(b)).name == ("joint1", "jointX")
+    assert r1.parse(serialize_message(a)).name == ("joint1", "joint2")
+    assert r1._last != r2._last
 
 
 @pytest.mark.parametrize("cut", [3, 11, 20, 30, 50, 58])
@@ -79,7 +95,7 @@ def test_guard_treats_parsed_and_rclpy_messages_alike() -> None:
     lim = np.array([2.0, 2.0])
     g1 = StateGuard(["a", "b"], -lim, lim, lim * 10)
     g2 = StateGuard(["a", "b"], -lim, lim, lim * 10)
-    ns1, q1, v1 = g1.take(m)
+    ns1, q1, v1 = g1.take(raw_joint_state(m))
     ns2, q2, v2 = g2.take(parse_joint_state(serialize_message(m)))
     assert ns1 == ns2 == 3 * 10**9
     np.testing.assert_array_equal(q1, [0.1, 0.2])
