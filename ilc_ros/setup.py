@@ -1,19 +1,16 @@
 """ament_python package setup for ilc_ros (also pip-installable, non-editable)."""
 
+import runpy
 from glob import glob
+from pathlib import Path
 
 from setuptools import find_packages, setup
 
-PACKAGE = "ilc_ros"
-NODES = [
-    "sim_plant_node",
-    "id_controller_node",
-    "pd_controller_node",
-    "ilc_controller_node",
-    "effort_mixer_node",
-    "iteration_manager_node",
-    "bag_recorder_node",
-]
+# The one node registry, executed by path: it imports nothing beyond the standard
+# library, so this runs before the package's dependencies are installed.
+REGISTRY = runpy.run_path(str(Path(__file__).resolve().parent / "ilc_ros" / "runner"
+                              / "registry.py"))
+PACKAGE = REGISTRY["PACKAGE"]
 
 setup(
     name=PACKAGE,
@@ -33,7 +30,6 @@ setup(
     license="Apache-2.0",
     python_requires=">=3.10",
     entry_points={
-        "console_scripts": [f"{n} = {PACKAGE}.nodes.{n}:main" for n in NODES]
-        + [f"ilc_run_experiment = {PACKAGE}.cli:main", f"ilc_report = {PACKAGE}.report:main"],
+        "console_scripts": REGISTRY["console_scripts"](),
     },
 )

@@ -3,7 +3,7 @@
 
 import sys
 
-from ilc_ros.cli import main
+from ilc_ros.runner.cli import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -41,7 +41,7 @@ def processes_mentioning(text: str) -> list[tuple[int, str]]:
 @pytest.fixture
 def ros_graph(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Iterator[dict[str, str]]:
     """A private ROS graph for one test: yields the environment for subprocesses."""
-    from ilc_ros.graph import cleanup_shm, private_domain
+    from ilc_ros.runner.domain import cleanup_shm, private_domain
 
     started = time.time()
     with private_domain(None) as domain:

@@ -1,43 +1,34 @@
 """``--processes composed``: every node class in one process on one EventsExecutor.
 
-With ``--record`` the recorder joins them; with ``--hardware`` the plant stays out.
+With ``--record`` the recorder joins them; with ``--hardware`` the plant stays out. The
+nodes and their order come from the one registry (:mod:`ilc_ros.runner.registry`).
 
 The same classes ``ros2 run`` starts one per process, held together the way a component
-container would; measured here about 7x faster in lockstep than five processes on 2
-cores, because no sample crosses a process boundary.
+container would; measured about 7x faster in lockstep than five processes on 2 cores,
+because no sample crosses a process boundary (docs/benchmarks.md).
+
+Order: PD and the mixer first, since a sample reaches their subscriptions first and they
+are the critical path (the feedforward nodes answer one sample ahead); the manager last.
+The recorder runs in this process, not its own, because a reader in another process
+made every publish of the graph's one thread dearer (docs/design.md).
 """
 
 from __future__ import annotations
 
+import importlib
 import sys
 
 from ilc_ros.nodes._common import IlcNode, nodes_main
+from ilc_ros.runner import registry
 
 __all__ = ["main", "NODE_CLASSES"]
 
 
 def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
-    from ilc_ros.nodes.effort_mixer_node import EffortMixerNode
-    from ilc_ros.nodes.id_controller_node import IdControllerNode
-    from ilc_ros.nodes.ilc_controller_node import IlcControllerNode
-    from ilc_ros.nodes.iteration_manager_node import IterationManagerNode
-    from ilc_ros.nodes.pd_controller_node import PdControllerNode
-    from ilc_ros.nodes.sim_plant_node import SimPlantNode
-
-    # PD and the mixer first: a sample reaches their subscriptions first, and they are
-    # the critical path (the feedforward nodes answer one sample ahead).
-    out: list[type[IlcNode]] = [PdControllerNode, EffortMixerNode, IdControllerNode,
-                                IlcControllerNode]
-    if mode != "hardware":
-        out.append(SimPlantNode)
-    if record:
-        # In this process, not its own: a reader in another process made every publish of
-        # the graph's one thread cost more (measured: lockstep 3.2 -> 2.0 sim s per wall
-        # s with a second process that only subscribed), while this recorder's bulk
-        # take costs about 2 µs a message here.
-        from ilc_ros.nodes.bag_recorder_node import BagRecorderNode
-        out.append(BagRecorderNode)
-    return [*out, IterationManagerNode]
+    """The node classes of ``mode`` ("hardware" leaves the plant out) in container order."""
+    graph_mode = "hardware" if mode == "hardware" else "lockstep"
+    return [getattr(importlib.import_module(s.module), s.cls)
+            for s in registry.composed_nodes(graph_mode, record)]
 
 
 NODE_CLASSES = _classes

@@ -32,7 +32,7 @@ PER_SAMPLE = (topics.JOINT_STATES, topics.COMMANDS, topics.EFFORT_ID, topics.EFF
 
 @pytest.fixture(scope="module")
 def recorded_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    from ilc_ros.graph import cleanup_shm, private_domain
+    from ilc_ros.runner.domain import cleanup_shm, private_domain
 
     out = tmp_path_factory.mktemp("rec") / "run"
     started = time.time()

@@ -1,0 +1,129 @@
+"""Command-line front end of ``scripts/run_experiment.py`` (also ``ilc_run_experiment``).
+
+Exit codes: 0 success, 1 a run failed (a node crashed, a trial timed out), 2 bad
+input (configuration or arguments), 130 interrupted.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_ros.core.config import load_config, validate_config
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.runner.options import MODES, Options, parse_args
+from ilc_ros.runner.progress import print_table2, progress_line
+
+__all__ = ["main", "parse_args", "MODES"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    opts = parse_args(argv)
+    try:
+        cfg, opts = _settle(opts)
+        out = opts.out
+        assert out is not None  # _settle chose it
+        print(f"ilc_ros: {cfg['name']} | mode {opts.mode} | trials 0..{cfg['trial']['iterations']}"
+              f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
+              flush=True)
+        t0 = time.perf_counter()
+        if opts.mode == "offline":
+            code = _run_offline(cfg, out, opts.quiet)
+        else:
+            from ilc_ros.runner.supervisor import run_graph
+
+            code = run_graph(cfg, out, opts)
+    except IlcConfigError as exc:
+        print(f"config error: {exc}", file=sys.stderr)
+        return 2
+    except IlcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    print(f"wall time {time.perf_counter() - t0:.1f} s; summary: {out / 'summary.json'}")
+    if code == 0 and opts.mode != "offline":
+        if opts.record and not opts.no_report:
+            from ilc_ros.report import make_report
+
+            make_report(out)  # recomputes from the bags and prints Table 2 beside them
+        else:
+            trials = json.loads((out / "summary.json").read_text())["trials"]
+            print_table2(cfg["robot"]["joints"], trials)
+    return code
+
+
+def _settle(opts: Options) -> tuple[dict[str, Any], Options]:
+    """The resolved configuration, and the options with mode and run directory settled."""
+    overrides = list(opts.overrides)
+    if opts.seed is not None:
+        overrides.append(f"seed={opts.seed}")
+    if opts.resume is not None:
+        cfg, mode = _resumed(opts)
+        opts = opts.with_(mode=mode, out=opts.resume)
+    else:
+        assert opts.config is not None  # parse_args insists on one of the two
+        cfg = load_config(opts.config, overrides)
+        opts = opts.with_(mode=opts.mode or "lockstep")
+    if opts.iterations is not None:
+        cfg["trial"]["iterations"] = opts.iterations
+    if opts.duration is not None:
+        cfg["trial"]["duration"] = opts.duration
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    out = opts.out or Path("runs") / f"{cfg['name']}-{opts.mode}-{stamp}"
+    if (out / "summary.json").exists() and not opts.force and opts.resume is None:
+        raise IlcConfigError("--out", str(out), "already holds a run (summary.json); "
+                             "choose another directory or pass --force")
+    if opts.force:
+        for stale in ("summary.json", "memory", "bags", "report"):
+            _remove(out / stale)
+    out.mkdir(parents=True, exist_ok=True)
+    return cfg, opts.with_(out=out)
+
+
+def _resumed(opts: Options) -> tuple[dict[str, Any], str]:
+    """The configuration and mode of the run to resume."""
+    run = opts.resume
+    assert run is not None
+    try:
+        doc = json.loads((run / "summary.json").read_text())
+    except (OSError, ValueError) as exc:
+        raise IlcConfigError("--resume", str(run), f"no summary.json there: {exc}") from exc
+    if doc.get("finished"):
+        raise IlcConfigError("--resume", str(run), "that run finished; nothing to do")
+    if opts.duration is not None or opts.overrides or opts.seed is not None:
+        raise IlcConfigError("--resume", str(run), "a resumed run keeps its "
+                             "configuration: no --duration, --set or --seed")
+    cfg = doc["config"]
+    mode = opts.mode or doc.get("mode", "lockstep")
+    if mode == "offline":
+        raise IlcConfigError("--resume", str(run), "offline runs are not resumable")
+    return validate_config(cfg, Path(cfg.get("config_dir", "."))), mode
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir():
+        shutil.rmtree(path)
+    elif path.exists():
+        path.unlink()
+
+
+def _run_offline(cfg: dict[str, Any], out: Path, quiet: bool) -> int:
+    from ilc_ros.offline import run_offline
+
+    def progress(k: int, n: int, rmse: np.ndarray, dt: float, status: str) -> None:
+        if not quiet:
+            print(progress_line(k, n, rmse, dt, status), flush=True)
+
+    res = run_offline(cfg, out_dir=out, progress=progress)
+    print_table2(cfg["robot"]["joints"], [{"index": i, "rmse": list(r)}
+                                          for i, r in enumerate(res.rmse)])
+    return 0

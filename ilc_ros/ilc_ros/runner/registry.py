@@ -1,0 +1,91 @@
+"""The one list of the package's executables: ``setup.py``, the runner and the composed
+container all read it.
+
+Data only, standard library only: ``setup.py`` executes this file by path before any of
+the package's dependencies (rclpy, numpy) need be installed, so nothing here may import
+them, nor the package itself.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+__all__ = ["PACKAGE", "GRAPH_MODES", "NodeSpec", "NODES", "TOOLS", "MANAGER", "RECORDER",
+           "console_scripts", "separate_nodes", "composed_nodes", "node"]
+
+PACKAGE = "ilc_ros"
+GRAPH_MODES = ("lockstep", "realtime", "hardware")
+SIM_MODES = ("lockstep", "realtime")
+
+
+class NodeSpec(NamedTuple):
+    """One node executable.
+
+    ``modes`` are the graph modes it runs in; ``record_only`` nodes run only when the
+    run records. ``composed`` is its place in the one-process container: a sample
+    reaches the subscriptions of earlier nodes first.
+    """
+
+    executable: str
+    module: str
+    cls: str
+    modes: tuple[str, ...]
+    composed: int
+    record_only: bool = False
+
+
+#: In the separate layout's start order: the recorder first (it must hear trial 0's
+#: first message), the manager last (it starts the first trial once the others answer).
+NODES: tuple[NodeSpec, ...] = (
+    NodeSpec("bag_recorder_node", "ilc_ros.nodes.bag_recorder_node", "BagRecorderNode",
+             GRAPH_MODES, 5, record_only=True),
+    NodeSpec("id_controller_node", "ilc_ros.nodes.id_controller_node", "IdControllerNode",
+             GRAPH_MODES, 2),
+    NodeSpec("pd_controller_node", "ilc_ros.nodes.pd_controller_node", "PdControllerNode",
+             GRAPH_MODES, 0),
+    NodeSpec("ilc_controller_node", "ilc_ros.nodes.ilc_controller_node", "IlcControllerNode",
+             GRAPH_MODES, 3),
+    NodeSpec("effort_mixer_node", "ilc_ros.nodes.effort_mixer_node", "EffortMixerNode",
+             GRAPH_MODES, 1),
+    NodeSpec("sim_plant_node", "ilc_ros.nodes.sim_plant_node", "SimPlantNode",
+             SIM_MODES, 4),
+    NodeSpec("iteration_manager_node", "ilc_ros.nodes.iteration_manager_node",
+             "IterationManagerNode", GRAPH_MODES, 6),
+)
+
+MANAGER = "iteration_manager_node"
+RECORDER = "bag_recorder_node"
+
+#: Console scripts that are not nodes: (executable, "module:function").
+TOOLS: tuple[tuple[str, str], ...] = (
+    ("ilc_run_experiment", "ilc_ros.runner.cli:main"),
+    ("ilc_report", "ilc_ros.report:main"),
+)
+
+
+def node(executable: str) -> NodeSpec:
+    """The entry of ``executable``; KeyError names it when there is none."""
+    for spec in NODES:
+        if spec.executable == executable:
+            return spec
+    raise KeyError(f"no node executable {executable!r} in the registry")
+
+
+def _runs(spec: NodeSpec, mode: str, record: bool) -> bool:
+    return mode in spec.modes and (record or not spec.record_only)
+
+
+def separate_nodes(mode: str, record: bool) -> list[NodeSpec]:
+    """The nodes of ``mode``, one process each, in start order."""
+    return [s for s in NODES if _runs(s, mode, record)]
+
+
+def composed_nodes(mode: str, record: bool) -> list[NodeSpec]:
+    """The nodes of ``mode`` in the one-process container, in its order."""
+    return sorted(separate_nodes(mode, record), key=lambda s: s.composed)
+
+
+def console_scripts() -> list[str]:
+    """``setup.py``'s console_scripts entries: every node's ``main`` and the tools."""
+    return [f"{s.executable} = {s.module}:main" for s in NODES] + \
+        [f"{exe} = {target}" for exe, target in TOOLS]
