@@ -1,6 +1,6 @@
 # A real OpenManipulator-X in current (effort) mode behind ros2_control: a
 # joint_state_broadcaster on /joint_states and a JointGroupEffortController on
-# /effort_controller/commands, at the bus's 100-200 Hz (ARCHITECTURE §2).
+# /effort_controller/commands, at the bus's 100-200 Hz (docs/design.md, "Hardware interfaces").
 #   scripts/run_experiment.py --mode hardware --config config/hardware.yaml --domain-id ID
 name: hardware
 description: >

@@ -1,4 +1,4 @@
-# The robust law (ARCHITECTURE §5) on the paper's experiment: same arm, plant,
+# The robust law (docs/design.md, "Learning laws") on the paper's experiment: same arm, plant,
 # trajectory and PD gains as config/paper.yaml; only the learning section differs.
 # With the XM430 sensor: --set plant.sensor_resolution=1.5339808e-3
 name: robust

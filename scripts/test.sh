@@ -1,11 +1,21 @@
 #!/usr/bin/env bash
-# Run the whole test suite with .venv (lint, types, then pytest). Extra arguments go to
-# pytest, e.g. scripts/test.sh -k offline -x
+# Lint, type-check and test with .venv. Creates .venv first (scripts/setup.sh) when it is
+# missing, so on a fresh clone this is the one command.
+#   scripts/test.sh             everything (ruff, mypy on core, the whole pytest suite)
+#   scripts/test.sh --fast      the fast tier: pytest -m "not slow" (a few minutes)
+#   scripts/test.sh ARGS        other arguments go to pytest, e.g. -k offline -x
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
 py=.venv/bin/python
-[ -x "$py" ] || { echo "test.sh: no .venv; run scripts/setup.sh first" >&2; exit 1; }
+if [ ! -x "$py" ]; then
+  echo "test.sh: no .venv yet; running scripts/setup.sh first" >&2
+  bash scripts/setup.sh
+fi
+args=()
+for a in "$@"; do
+  if [ "$a" = "--fast" ]; then args+=(-m "not slow"); else args+=("$a"); fi
+done
 # Tests run the installed package: reinstall it so they see this checkout's code.
 "$py" -m pip --disable-pip-version-check -q install --no-deps --force-reinstall ./ilc_ros \
   2> >(grep -v "is ignored" >&2)
@@ -14,4 +24,4 @@ echo "== ruff"
 echo "== mypy (core)"
 .venv/bin/mypy ilc_ros/ilc_ros/core
 echo "== pytest"
-exec "$py" -m pytest -ra "$@"
+exec "$py" -m pytest -ra ${args[@]+"${args[@]}"}
