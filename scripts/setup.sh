@@ -40,6 +40,8 @@ fi
 pip=(.venv/bin/python -m pip --disable-pip-version-check -q)
 "${pip[@]}" install --upgrade pip 2> >(grep -v "is ignored" >&2)
 "${pip[@]}" install -r requirements.txt 2> >(grep -v "is ignored" >&2)
+# pip builds in the tree: a stale ilc_ros/build/ would carry deleted modules into .venv.
+rm -rf ilc_ros/build
 # Non-editable on purpose: `pip install -e` fails with setuptools >= 80 because of
 # setup.cfg's [develop] script_dir, which colcon needs (colcon-core#696).
 "${pip[@]}" install --no-deps --force-reinstall ./ilc_ros 2> >(grep -v "is ignored" >&2)

@@ -16,6 +16,8 @@ args=()
 for a in "$@"; do
   if [ "$a" = "--fast" ]; then args+=(-m "not slow"); else args+=("$a"); fi
 done
+# pip builds in the tree: a stale ilc_ros/build/ would carry deleted modules into .venv.
+rm -rf ilc_ros/build
 # Tests run the installed package: reinstall it so they see this checkout's code.
 "$py" -m pip --disable-pip-version-check -q install --no-deps --force-reinstall ./ilc_ros \
   2> >(grep -v "is ignored" >&2)

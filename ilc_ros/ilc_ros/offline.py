@@ -1,7 +1,7 @@
 """The ``offline`` mode: the same trials as the node graph, in a plain loop with no ROS.
 
 Used for tuning, for reference numbers, and as the oracle the lockstep graph is tested
-against (ARCHITECTURE §1).
+against (docs/design.md, "Layers").
 """
 
 from __future__ import annotations

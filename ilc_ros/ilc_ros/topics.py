@@ -1,4 +1,4 @@
-"""The topic contract (ARCHITECTURE §2): names, types and trial-event schema.
+"""The topic contract (docs/design.md, section 2): names, types and trial-event schema.
 
 No ROS import here: the recorder, the report and the tests read these names too.
 

@@ -3,8 +3,8 @@
   OpenManipulator-X (ROBOTIS), arm joints joint1..joint4, for ilc_ros.
 
   Kinematic and inertial numbers: the vendor description (ROBOTIS-GIT/open_manipulator,
-  jazzy, open_manipulator_description/urdf/open_manipulator_x/open_manipulator_x_arm.urdf.xacro),
-  as collected in shared/reference/FACTS.md. Inertias are the vendor's centre-of-mass
+  jazzy, open_manipulator_description/urdf/open_manipulator_x/open_manipulator_x_arm.urdf.xacro).
+  Inertias are the vendor's centre-of-mass
   tensors (the paper's Table 1 gives the same tensors moved to each proximal joint).
 
   Departures from the vendor file, and why:
