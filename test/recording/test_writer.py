@@ -317,17 +317,17 @@ def test_chunks_have_a_time_bound(tmp_path: Path) -> None:
     assert sum(_file_counts(tmp_path / "b").values()) == 2
 
 
-def test_write_throughput(tmp_path: Path) -> None:
-    """Far above the ~10,000 messages/s a 1 kHz graph produces (bench_writer.py measures)."""
+def test_a_long_trial_is_written_whole(tmp_path: Path) -> None:
+    """A 2 s trial at 1 kHz (many chunks): every message in the file, counted in the
+    metadata. Its speed is measured by scripts/bench_writer.py, not asserted."""
     tr = synth.make_trial(1, n_samples=2000)
     msgs = synth.trial_messages(tr)
     w = TrialBagWriter(tmp_path / "b", synth.TOPICS, synth.CONFIG_YAML, synth.LATCHED)
-    t0 = time.perf_counter()
     for topic, data, log_ns, pub_ns in msgs:
         w.write(topic, data, log_ns, pub_ns)
     w.close()
-    rate = len(msgs) / (time.perf_counter() - t0)
-    assert rate > 20_000, f"{rate:.0f} messages/s"
+    assert _file_counts(tmp_path / "b") == Counter(m[0] for m in msgs)
+    assert _meta(tmp_path / "b")["message_count"] == len(msgs)
 
 
 def test_no_ros_import() -> None:

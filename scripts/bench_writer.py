@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Write throughput of TrialBagWriter on a 1 kHz, 4-joint trial's real messages.
 
-    PYTHONPATH=ilc_ros .venv/bin/python test/recording/bench_writer.py [SECONDS]
+    .venv/bin/python scripts/bench_writer.py [SECONDS]
 
 Serializes one simulated trial (9 messages per sample, as the graph records them), then
 times only the ``TrialBagWriter.write`` calls and ``close``; prints messages/s, MB/s and the
@@ -15,7 +15,8 @@ import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
+# The synthetic trial of the recording tests.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "test" / "recording"))
 
 import synth
 from ilc_ros.recording import TrialBagWriter
