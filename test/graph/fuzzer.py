@@ -21,6 +21,7 @@ import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
 from ilc_ros.nodes._common import realtime_priority
+from ilc_ros.transport.protocol import End, PlantDone, Started, parse_event
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -67,10 +68,10 @@ class Fuzzer(Node):
             self.bad_totals += 1
 
     def on_event(self, msg: String) -> None:
-        ev = json.loads(msg.data)
-        if ev["event"] == "started":
+        ev = parse_event(msg)
+        if isinstance(ev, Started):
             self.trial_running = True
-        elif ev["event"] in ("plant_done", "end"):
+        elif isinstance(ev, PlantDone | End):
             self.trial_running = False
             self.ended = True
 

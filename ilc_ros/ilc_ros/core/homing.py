@@ -3,19 +3,25 @@
 A quintic move from where the arm is to q_d(0), with zero velocity and acceleration at
 both ends, then a hold; the manager runs it as a trial the controllers track (PD plus
 the ID feedforward, which includes gravity) and checks with :class:`SettleMonitor` that
-the arm has settled before the real trial starts.
+the arm has settled before the real trial starts. :class:`HardwarePhase` holds the
+homing phase's state and scores a real arm's samples, which are not on the control grid.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.metrics import score
+from ilc_ros.core.trajectory import Knots
+from ilc_ros.core.trial import interpolate, locate
 
-__all__ = ["QuinticMove", "SettleMonitor"]
+__all__ = ["QuinticMove", "SettleMonitor", "HardwarePhase"]
 
 
 class QuinticMove:
@@ -78,3 +84,80 @@ class SettleMonitor:
     def worst(self, q: FloatArray, v: FloatArray) -> tuple[float, float]:
         """Largest position error [rad] and speed [rad/s] of a sample, for messages."""
         return float(np.max(np.abs(q - self.target))), float(np.max(np.abs(v)))
+
+
+class HardwarePhase:
+    """Homing to q_d(0) (assumption A2 on an arm with no reset) and off-grid scoring.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment (reference on the control grid, rate).
+    cfg : dict
+        Its ``hardware`` section holds the homing times and tolerances.
+    """
+
+    def __init__(self, exp: Experiment, cfg: dict[str, Any]) -> None:
+        self.exp = exp
+        self.hw = cfg["hardware"]
+        self.knot_ns = round(1e9 / float(cfg["trial"]["reference_rate"]))
+        self.latest: tuple[int, FloatArray, FloatArray] | None = None
+        self.homing = False
+        self.homed = False
+        self.attempts = 0
+        self.settle = SettleMonitor(exp.ref.q[0], self.hw["settle_position"],
+                                    self.hw["settle_velocity"], self.hw["settle_time"])
+        self.samples: list[tuple[int, FloatArray]] = []
+        self.n_home = 0
+
+    def plan_homing(self) -> tuple[Knots, int] | None:
+        """Knots and sample count of a move from the latest sample to q_d(0), or None."""
+        if self.latest is None:
+            return None
+        move = QuinticMove(self.latest[1], self.exp.ref.q[0], self.hw["home_time"])
+        self.n_home = round((self.hw["home_time"] + self.hw["settle_window"]) * self.exp.rate)
+        knots = Knots.sample(move, (self.n_home - 1) * self.exp.period_ns, self.knot_ns)
+        self.settle = SettleMonitor(self.exp.ref.q[0], self.hw["settle_position"],
+                                    self.hw["settle_velocity"], self.hw["settle_time"])
+        self.homing, self.attempts = True, self.attempts + 1
+        return knots, self.n_home
+
+    def homing_feedforward(self, tau0: FloatArray) -> FloatArray:
+        """The learned feedforward the homing phase plays: (n_home, n) [N·m].
+
+        It blends from 0 to ``tau0`` (the memory's first sample) along the move's own
+        quintic profile and holds it while the arm settles. The arm then comes to rest
+        under the very law that starts the trial (ID + PD + learned sample 0), not under
+        PD plus gravity alone, whose static error from unmodelled payload and friction
+        (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
+        undo: it is the trial's initial condition.
+        """
+        tau0 = np.asarray(tau0, dtype=np.float64)
+        blend = QuinticMove(np.zeros_like(tau0), tau0, self.hw["home_time"])
+        return blend.evaluate(np.arange(self.n_home) / self.exp.rate)[0]
+
+    def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
+        """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
+        if t >= self.hw["home_time"] and self.settle.update(t, q, v):
+            return "settled"
+        if t > self.hw["home_time"] + self.hw["settle_window"]:
+            return "failed"
+        return "moving"
+
+    def score(self, start_ns: int) -> tuple[FloatArray, FloatArray, int]:
+        """RMSE and max error (n,) [rad] of the recorded samples against q_d at their stamps.
+
+        Samples arrive at the arm's rate and stamps, not on the control grid, so q_d is
+        linearly interpolated between grid samples at each stamp.
+        """
+        ref, period = self.exp.ref.q, self.exp.period_ns
+        q_des, q_meas = [], []
+        for ns, q in self.samples:
+            loc = locate(ns, start_ns, period, len(ref))
+            if loc is None:
+                continue
+            q_des.append(interpolate(ref, *loc))
+            q_meas.append(q)
+        self.samples = []
+        n = self.exp.n
+        return score(np.array(q_des).reshape(-1, n), np.array(q_meas).reshape(-1, n))

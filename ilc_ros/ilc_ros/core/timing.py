@@ -15,6 +15,7 @@ import numpy as np
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.trial import grid_index
 
 __all__ = ["HoldStepper", "SteppedPlant", "TickStats"]
 
@@ -66,8 +67,7 @@ class TickStats:
 
     def index(self, ns: int) -> int:
         """Index of the sample stamped ``ns`` [ns]; -1 if it is none of the trial's."""
-        i, off = divmod(ns - self.start_ns, self.period_ns)
-        return i if off == 0 and 0 <= i < self.n else -1
+        return grid_index(ns, self.start_ns, self.period_ns, self.n)
 
     def published(self, ns: int, wall: float) -> None:
         """Sample stamped ``ns`` [ns] went out at ``wall`` [s]."""

@@ -1,10 +1,7 @@
-"""The trial handshake the three controller nodes share: ``prepare`` -> ``ready``.
+"""The ROS side of the controllers' trial handshake (``prepare`` -> ``ready``).
 
-A controller keeps the latest (latched) reference and the pending ``prepare``. Once both
-describe the same trial it builds the trial's :class:`~ilc_ros.nodes._trial.TrialClock`,
-lets the node set itself up for it (:meth:`TrialFollower.accept`) and answers ``ready``.
-A repeated ``prepare`` for the trial it is ready for is answered again: the answer was
-lost, not the state.
+The rule is :class:`~ilc_ros.core.trial.Handshake`'s; here the reference is parsed, the
+node set up for the candidate trial (:meth:`TrialFollower.accept`) and ``ready`` sent.
 """
 
 from __future__ import annotations
@@ -18,11 +15,11 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
+from ilc_ros.core.trial import FeedforwardPacer, Handshake, TrialClock
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
-from ilc_ros.nodes._trial import FeedforwardPacer, TrialClock
 from ilc_ros.transport.cdr import JointStateWriter, cdr_stamp_ns
-from ilc_ros.transport.messages import reference_table, stamp_ns
-from ilc_ros.transport.protocol import event_msg
+from ilc_ros.transport.messages import reference_from_msg
+from ilc_ros.transport.protocol import Event, Prepare, Ready, Start, parse_event
 
 __all__ = ["TrialFollower", "FeedforwardFollower"]
 
@@ -32,16 +29,14 @@ class TrialFollower(IlcNode):
 
     It publishes its contribution (``self.pub``, written with ``self.out``) on
     ``effort_topic`` and trial events on ``self.events``, and hears the reference and
-    the events; a subclass implements :meth:`on_event`, passing ``prepare`` to
-    :meth:`follow_prepare`, and subscribes ``/joint_states`` itself.
+    the events; a subclass implements :meth:`on_trial_event` (``prepare`` is handled
+    here) and subscribes ``/joint_states`` itself.
     """
 
     def __init__(self, name: str, sections: list[str], effort_topic: str,
                  **kwargs: Any) -> None:
         super().__init__(name, sections, **kwargs)
-        self.trial: TrialClock | None = None
-        self.pending: dict[str, Any] | None = None
-        self.ref_msg: JointTrajectory | None = None
+        self.handshake = Handshake()
         self.out = JointStateWriter(self.joints)
         self.pub = self.create_publisher(JointState, effort_topic, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
@@ -49,11 +44,27 @@ class TrialFollower(IlcNode):
                                  LATCHED_QOS)
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
 
-    def on_event(self, msg: String) -> None:
-        """A trial event; subclasses pass ``prepare`` to :meth:`follow_prepare`."""
-        raise NotImplementedError
+    @property
+    def trial(self) -> TrialClock | None:
+        """The trial this node is ready for (or running)."""
+        return self.handshake.trial
 
-    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        if isinstance(ev, Prepare):
+            if self.handshake.prepare(ev):
+                self.events.publish(Ready(ev.trial, node=self.get_name()).to_msg())
+            else:
+                self.try_ready()
+        else:
+            self.on_trial_event(ev)
+
+    def on_trial_event(self, ev: Event) -> None:
+        """Any event but ``prepare``; ``shutdown`` ends the node."""
+        if ev.KIND == "shutdown":
+            self.finish(0)
+
+    def accept(self, ev: Prepare, tr: TrialClock) -> bool:
         """Set the node up for trial ``tr``; False to wait for more input.
 
         Raises
@@ -64,39 +75,36 @@ class TrialFollower(IlcNode):
         return True
 
     def on_reference(self, msg: JointTrajectory) -> None:
-        self.ref_msg = msg
-        self.try_ready()
-
-    def follow_prepare(self, ev: dict[str, Any]) -> None:
-        tr = self.trial
-        if tr is not None and self.pending is None and tr.matches(ev):
-            self.events.publish(event_msg("ready", ev["trial"], node=self.get_name()))
+        try:
+            self.handshake.offer_reference(*reference_from_msg(msg, self.joints))
+        except IlcError as exc:
+            self.handshake.reference = None  # no trial starts on a reference it cannot read
+            self.get_logger().error(f"bad {topics.REFERENCE}: {exc}")
             return
-        self.pending = ev
         self.try_ready()
 
     def try_ready(self) -> None:
-        ev, msg = self.pending, self.ref_msg
-        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
-            return
+        pending = self.handshake.pending
         try:
-            period = int(ev["period_ns"])
-            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), period)
-            tr = TrialClock(int(ev["trial"]), start, period, ref)
-            if not self.accept(ev, tr):
+            found = self.handshake.candidate()
+            if found is None:
+                return
+            ev, tr = found
+            if not isinstance(ev, Prepare) or not self.accept(ev, tr):
                 return
         except IlcError as exc:
-            self.get_logger().error(f"bad input for trial {ev['trial']}: {exc}")
+            self.get_logger().error(f"bad input for trial {getattr(pending, 'trial', -1)}: "
+                                    f"{exc}")
             return
-        self.trial, self.pending = tr, None
-        self.events.publish(event_msg("ready", tr.trial, node=self.get_name()))
+        self.handshake.confirm(tr)
+        self.events.publish(Ready(tr.trial, node=self.get_name()).to_msg())
 
 
 class FeedforwardFollower(TrialFollower):
     """A :class:`TrialFollower` whose contribution is a table on the trial's grid.
 
     The ID and ILC nodes: feedforward depends on trial time only, so a sample is answered
-    with the table's row for the stamps :class:`~ilc_ros.nodes._trial.FeedforwardPacer`
+    with the table's row for the stamps :class:`~ilc_ros.core.trial.FeedforwardPacer`
     names (the next one on the simulated grid), and sample 0 at ``start``.
     """
 
@@ -125,11 +133,11 @@ class FeedforwardFollower(TrialFollower):
             if loc is not None:
                 self.pub.publish(self.out.effort(t, tr.row(table, *loc)))
 
-    def answer_first(self, ev: dict[str, Any], table: FloatArray | None) -> None:
+    def answer_first(self, ev: Start, table: FloatArray | None) -> None:
         """At ``start`` on the simulated grid: sample 0, once per trial."""
         tr = self.trial
         if self.pacer.ahead and tr is not None and table is not None \
-                and ev["trial"] == tr.trial and self.first_sent != tr.trial:
+                and ev.trial == tr.trial and self.first_sent != tr.trial:
             self.first_sent = tr.trial  # a repeated start must not repeat sample 0
             self.pacer.started(tr.start_ns)
             self.pub.publish(self.out.effort(tr.start_ns, table[0]))

@@ -37,7 +37,7 @@ from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 from ilc_ros.transport.cdr import cdr_stamp_ns
-from ilc_ros.transport.protocol import event_msg, parse_event
+from ilc_ros.transport.protocol import Abort, End, Prepare, Ready, Recorded, Shutdown, parse_event
 
 _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
           "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,
@@ -133,27 +133,27 @@ class BagRecorderNode(IlcNode):
     def on_event(self, msg: String) -> None:
         self.drain()  # what came before this event belongs to the bag open now
         ev = parse_event(msg)
-        kind, k = ev["event"], int(ev["trial"])
-        if kind == "prepare" and ev.get("homing"):
+        k = ev.trial
+        if isinstance(ev, Prepare) and ev.homing:
             return  # a real arm's move to q_d(0) belongs to no trial's bag
-        if kind == "prepare":
+        if isinstance(ev, Prepare):
             if k != self.trial:
                 self.close()
                 self.open(k)
-                self.n_samples = int(ev.get("n_samples", 0))
+                self.n_samples = ev.n_samples
             self.answer_ready()
-        elif kind == "end" and k == self.trial and self.writer is not None:
+        elif isinstance(ev, End) and k == self.trial and self.writer is not None:
             # The update and the last samples may come before or after this event (no
             # order across topics): close when all are in, or after GRACE at the latest.
             self.ended = True
             if self.closing_at is None:
                 self.closing_at = time.monotonic() + GRACE
-            if ev.get("status") == "aborted":
+            if ev.status == "aborted":
                 self.closing_at = time.monotonic()
             self._maybe_close_now()
-        elif kind == "abort" and self.writer is not None:
+        elif isinstance(ev, Abort) and self.writer is not None:
             self.closing_at = time.monotonic()
-        elif kind == "shutdown":
+        elif isinstance(ev, Shutdown):
             self.close()
             self.finish(0)
 
@@ -188,7 +188,7 @@ class BagRecorderNode(IlcNode):
             self.get_logger().info(f"waiting for publishers of {missing}",
                                    throttle_duration_sec=2.0)
             return
-        self.events.publish(event_msg("ready", self.trial, node=self.get_name()))
+        self.events.publish(Ready(self.trial, node=self.get_name()).to_msg())
 
     def close(self) -> None:
         if self.writer is None:
@@ -199,8 +199,8 @@ class BagRecorderNode(IlcNode):
         except IlcError as exc:
             self._fail(f"trial {self.trial}: cannot finish its bag: {exc}")
             return
-        self.events.publish(event_msg("recorded", self.trial, path=str(w.path),
-                                      counts=json.dumps(w.counts)))
+        self.events.publish(Recorded(self.trial, path=str(w.path),
+                                     counts=json.dumps(w.counts)).to_msg())
 
     def _fail(self, why: str) -> None:
         self.writer = None

@@ -9,20 +9,18 @@ with the nominal model (feedforward depends on trial time only); per
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import inverse_dynamics_table
 from ilc_ros.core.experiment import build_model
+from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
-from ilc_ros.nodes._trial import TrialClock
-from ilc_ros.transport.protocol import parse_event
+from ilc_ros.transport.protocol import Event, Prepare, Start
 
 
 class IdControllerNode(FeedforwardFollower):
@@ -36,16 +34,13 @@ class IdControllerNode(FeedforwardFollower):
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
                                  raw=True)
 
-    def on_event(self, msg: String) -> None:
-        ev = parse_event(msg)
-        if ev["event"] == "prepare":
-            self.follow_prepare(ev)
-        elif ev["event"] == "start":
+    def on_trial_event(self, ev: Event) -> None:
+        if isinstance(ev, Start):
             self.answer_first(ev, self.table)
-        elif ev["event"] == "shutdown":
-            self.finish(0)
+        else:
+            super().on_trial_event(ev)
 
-    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
+    def accept(self, ev: Prepare, tr: TrialClock) -> bool:
         # The same table for the same reference: reuse it across trials.
         old = self.trial.ref if self.trial is not None else None
         if self.table is None or old is None or not all(

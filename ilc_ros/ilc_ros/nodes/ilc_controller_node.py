@@ -9,12 +9,11 @@ the manager ends the trial applies the learning law and publishes the result on
 from __future__ import annotations
 
 import time
-from typing import Any
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
-from std_msgs.msg import Float64MultiArray, String
+from std_msgs.msg import Float64MultiArray
 
 from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
@@ -23,11 +22,11 @@ from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
 from ilc_ros.core.joints import JointMap
 from ilc_ros.core.learning import LearningLaw
+from ilc_ros.core.trial import TrialClock, nearest_index
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
-from ilc_ros.nodes._trial import TrialClock
 from ilc_ros.transport.messages import array_crc, feedforward_from_msg, feedforward_msg
-from ilc_ros.transport.protocol import event_msg, parse_event
+from ilc_ros.transport.protocol import Abort, End, Event, Learned, Prepare, Start
 
 #: After the end event, wait this long [s] for the last sample's feedback (what follows
 #: it in stamp order is then in); on hardware the last grid sample may never be answered.
@@ -60,25 +59,21 @@ class IlcControllerNode(FeedforwardFollower):
         self.ff_msg = msg
         self.try_ready()
 
-    def on_event(self, msg: String) -> None:
-        ev = parse_event(msg)
-        kind = ev["event"]
-        if kind == "prepare":
-            self.follow_prepare(ev)
-        elif kind == "start":
+    def on_trial_event(self, ev: Event) -> None:
+        if isinstance(ev, Start):
             self.answer_first(ev, self.memory)
-        elif kind == "end" and self.trial is not None and ev["trial"] == self.trial.trial:
-            if ev.get("status") not in ("aborted", "homing"):
+        elif isinstance(ev, End) and self.trial is not None and ev.trial == self.trial.trial:
+            if ev.status not in ("aborted", "homing"):
                 self.ending = (self.trial.trial, time.monotonic())
                 self._check_end()
-        elif kind == "shutdown":
-            self.finish(0)
+        else:
+            super().on_trial_event(ev)
 
-    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
+    def accept(self, ev: Prepare, tr: TrialClock) -> bool:
         if self.ff_msg is None:
             return False
         memory = feedforward_from_msg(self.ff_msg)
-        if array_crc(memory) != ev["feedforward_crc"]:
+        if array_crc(memory) != ev.feedforward_crc:
             return False  # an older memory; the one announced is still on its way
         if memory.shape != tr.ref.q.shape:
             raise IlcError(f"feedforward {memory.shape} does not fit the grid {tr.ref.q.shape}")
@@ -100,8 +95,8 @@ class IlcControllerNode(FeedforwardFollower):
             loc = tr.locate(msg.ns)
             if loc is None:
                 return
-            i = loc[0] + (1 if loc[1] >= 0.5 else 0)  # off-grid rate: nearest grid sample
-            fb[min(i, fb.shape[0] - 1)] = self.jmap.take(msg.name, msg.effort, "effort")
+            # an off-grid rate's sample goes to the nearest grid sample
+            fb[nearest_index(loc, fb.shape[0])] = self.jmap.take(msg.name, msg.effort, "effort")
         except IlcError as exc:
             self.reject(topics.EFFORT_FB, exc)
         if self.ending is not None and not np.isnan(fb[-1, 0]):
@@ -124,12 +119,12 @@ class IlcControllerNode(FeedforwardFollower):
             nxt = self.law.update(self.memory, fb)
         except IlcError as exc:
             self.get_logger().error(f"trial {trial}: no update: {exc}")
-            self.events.publish(event_msg("abort", trial, reason=f"ilc update: {exc}"))
+            self.events.publish(Abort(trial, reason=f"ilc update: {exc}").to_msg())
             return
         if missing:
             self.get_logger().warn(f"trial {trial}: {missing} feedback samples interpolated")
         self.next_pub.publish(feedforward_msg(nxt))
-        self.events.publish(event_msg("learned", trial, crc=array_crc(nxt), missing=missing))
+        self.events.publish(Learned(trial, crc=array_crc(nxt), missing=missing).to_msg())
 
 
 def main(args: list[str] | None = None) -> None:

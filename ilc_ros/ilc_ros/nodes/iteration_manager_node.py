@@ -26,10 +26,10 @@ from ilc_ros import topics
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.homing import HardwarePhase
 from ilc_ros.core.learning import MemoryBook
 from ilc_ros.core.metrics import score
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.nodes._hardware import HardwarePhase
 from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
 from ilc_ros.transport.cdr import NS
 from ilc_ros.transport.messages import (
@@ -39,7 +39,20 @@ from ilc_ros.transport.messages import (
     ns_time,
     reference_msg,
 )
-from ilc_ros.transport.protocol import event_msg, parse_event
+from ilc_ros.transport.protocol import (
+    Abort,
+    End,
+    Event,
+    Fault,
+    PlantDone,
+    Prepare,
+    Ready,
+    Recorded,
+    Shutdown,
+    Start,
+    Started,
+    parse_event,
+)
 
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
@@ -154,10 +167,10 @@ class IterationManagerNode(IlcNode):
                 self.send_prepare()
         elif self.state == "running" and now - self.last_send > RESEND and \
                 self.mode != "hardware" and not self.plant_started:
-            self.send("start", start_ns=self.start_ns, n_samples=self.phase_n,
-                      period_ns=self.exp.period_ns)
+            self.send(Start(self.k, start_ns=self.start_ns, n_samples=self.phase_n,
+                            period_ns=self.exp.period_ns))
         elif self.state == "learning" and now - self.last_send > 3 * RESEND:
-            self.send("end", status="learning", resend=True)
+            self.send(End(self.k, status="learning", resend=True))
         elif self.state == "recording" and now - self.since > RECORD_TIMEOUT:
             self.fail(f"trial {self.k}: the recorder did not close its bag within "
                       f"{RECORD_TIMEOUT:g} s")
@@ -165,12 +178,12 @@ class IterationManagerNode(IlcNode):
             self.finish(0)
 
     def send_prepare(self) -> None:
-        self.send("prepare", start_ns=self.start_ns, n_samples=self.phase_n,
-                  period_ns=self.exp.period_ns, feedforward_crc=self.phase_crc,
-                  homing=self.hw.homing)
+        self.send(Prepare(self.k, start_ns=self.start_ns, n_samples=self.phase_n,
+                          period_ns=self.exp.period_ns, feedforward_crc=self.phase_crc,
+                          homing=self.hw.homing))
 
-    def send(self, event: str, **fields: object) -> None:
-        self.events.publish(event_msg(event, self.k, **fields))
+    def send(self, ev: Event) -> None:
+        self.events.publish(ev.to_msg())
         self.last_send = time.monotonic()
 
     def prepare(self) -> None:
@@ -243,8 +256,8 @@ class IterationManagerNode(IlcNode):
     def start(self) -> None:
         self.t_wall = time.perf_counter()
         self.goto("running")
-        self.send("start", start_ns=self.start_ns, n_samples=self.phase_n,
-                  period_ns=self.exp.period_ns)
+        self.send(Start(self.k, start_ns=self.start_ns, n_samples=self.phase_n,
+                        period_ns=self.exp.period_ns))
 
     def on_sample(self, msg: JointState) -> None:
         """Hardware: homing progress, and the samples a trial is scored on."""
@@ -259,7 +272,7 @@ class IterationManagerNode(IlcNode):
         if self.hw.homing:
             verdict = self.hw.homing_sample((ns - self.start_ns) * 1e-9, q, v)
             if verdict != "moving":
-                self.send("end", status="homing", settled=verdict == "settled")
+                self.send(End(self.k, status="homing", settled=verdict == "settled"))
                 err, speed = self.hw.settle.worst(q, v)
                 self.get_logger().info(f"trial {self.k}: homing {verdict} (error {err:.4f} "
                                        f"rad, speed {speed:.4f} rad/s)")
@@ -286,23 +299,22 @@ class IterationManagerNode(IlcNode):
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
-        kind = ev["event"]
-        if kind == "ready" and ev["trial"] == self.k and self.state == "preparing":
-            self.ready.add(str(ev.get("node", "")))
-        elif kind == "started" and ev["trial"] == self.k:
+        if isinstance(ev, Ready) and ev.trial == self.k and self.state == "preparing":
+            self.ready.add(ev.node)
+        elif isinstance(ev, Started) and ev.trial == self.k:
             self.plant_started = True
-        elif kind == "plant_done" and ev["trial"] == self.k and self.state == "running":
-            self.rt_stats = {k: v for k, v in ev.items() if k not in ("event", "trial", "status")}
+        elif isinstance(ev, PlantDone) and ev.trial == self.k and self.state == "running":
+            self.rt_stats = dict(ev.stats)
             self.plant_done = True
-            if ev.get("status") == "aborted" and self.abort_reason is None:
+            if ev.status == "aborted" and self.abort_reason is None:
                 self.abort_reason = "the plant ended the trial early"
             if self.got_truth or self.mode == "hardware":
                 self.end_trial()
-        elif kind in ("abort", "fault") and ev.get("source") and self.state == "running" \
+        elif isinstance(ev, Abort | Fault) and ev.source and self.state == "running" \
                 and not self.hw.homing and self.abort_reason is None \
-                and (kind == "fault" or ev["trial"] == self.k):
+                and (isinstance(ev, Fault) or ev.trial == self.k):
             self.on_abort(ev)
-        elif kind == "recorded" and ev["trial"] == self.k and self.state == "recording":
+        elif isinstance(ev, Recorded) and ev.trial == self.k and self.state == "recording":
             self.next_trial()
 
     def end_trial(self) -> None:
@@ -321,24 +333,24 @@ class IterationManagerNode(IlcNode):
         self.get_logger().info(f"trial {self.k}/{self.iterations} rmse "
                                f"{np.array2string(r, precision=5)} rad {decision.status}")
         self.goto("learning")
-        self.send("end", status=decision.status, rmse=r.tolist(), samples=count)
+        self.send(End(self.k, status=decision.status, rmse=r.tolist(), samples=count))
         if self.abort_reason is not None:
             self.advance(None)  # the ILC node does not update after an aborted trial
 
-    def on_abort(self, ev: dict[str, object]) -> None:
+    def on_abort(self, ev: Abort | Fault) -> None:
         """A trip of the safety envelope (``abort``) or a dead contributor (``fault``)."""
         # A fault aborts the trial but not the run: a stalled node that recovers answers
         # the next 'prepare'; a dead one does not, and the runner, which sees the process
         # die, names it and stops the graph.
-        self.abort_reason = f"{ev['source']}: {ev.get('reason')}"
-        if ev["event"] == "fault":
-            self.abort_reason += f" (silent {float(ev.get('silent_ms', 0.0)):.1f} ms)"
+        self.abort_reason = f"{ev.source}: {ev.reason}"
+        if isinstance(ev, Fault):
+            self.abort_reason += f" (silent {ev.silent_ms:.1f} ms)"
         self.get_logger().error(f"trial {self.k} aborted by {self.abort_reason}; "
                                 "the mixer holds the arm")
         if self.mode == "hardware":
             self.end_trial()
         else:  # the simulated plant ends its trial; the recorder closes the bag
-            self.send("abort", reason=self.abort_reason)
+            self.send(Abort(self.k, reason=self.abort_reason))
 
     def on_next(self, msg: Float64MultiArray) -> None:
         if self.state != "learning":
@@ -365,7 +377,7 @@ class IterationManagerNode(IlcNode):
     def next_trial(self) -> None:
         if self.k >= self.iterations:
             self.summary.write(finished=True)
-            self.send("shutdown")
+            self.send(Shutdown(self.k))
             self.goto("closing")
             return
         self.k += 1
@@ -375,8 +387,8 @@ class IterationManagerNode(IlcNode):
     def fail(self, reason: str) -> None:
         self.get_logger().fatal(reason)
         self.summary.write(finished=False, error=reason)
-        self.send("abort", reason=reason)
-        self.send("shutdown")
+        self.send(Abort(self.k, reason=reason))
+        self.send(Shutdown(self.k))
         self.finish(1)
 
 

@@ -6,18 +6,15 @@ stamped with the sample it answers. This is the critical path: plant -> PD -> mi
 
 from __future__ import annotations
 
-from typing import Any
-
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_envelope, build_model, build_pd
+from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import TrialFollower
-from ilc_ros.nodes._trial import TrialClock
-from ilc_ros.transport.protocol import event_msg, parse_event
+from ilc_ros.transport.protocol import Abort, Prepare
 
 
 class PdControllerNode(TrialFollower):
@@ -35,15 +32,8 @@ class PdControllerNode(TrialFollower):
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
                                  raw=True)
 
-    def on_event(self, msg: String) -> None:
-        ev = parse_event(msg)
-        if ev["event"] == "prepare":
-            self.follow_prepare(ev)
-        elif ev["event"] == "shutdown":
-            self.finish(0)
-
-    def accept(self, ev: dict[str, Any], tr: TrialClock) -> bool:
-        self.homing = bool(ev.get("homing", False))
+    def accept(self, ev: Prepare, tr: TrialClock) -> bool:
+        self.homing = ev.homing
         self.pd.reset(tr.ref.qd[0])
         return True
 
@@ -79,8 +69,8 @@ class PdControllerNode(TrialFollower):
         self.tripped = tr.start_ns
         what = "homing of trial" if self.homing else "trial"
         self.get_logger().error(f"{what} {tr.trial} aborted: {why}")
-        self.events.publish(event_msg("abort", tr.trial, reason=why, source=self.get_name(),
-                                      homing=self.homing))
+        self.events.publish(Abort(tr.trial, reason=why, source=self.get_name(),
+                                  homing=self.homing).to_msg())
 
 
 def main(args: list[str] | None = None) -> None:

@@ -25,7 +25,6 @@ import gc
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
@@ -43,7 +42,15 @@ from ilc_ros.core.timing import HoldStepper
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.transport.cdr import NS, JointStateWriter, cdr_stamp_ns, parse_float64_array
 from ilc_ros.transport.messages import feedforward_msg, reference_table, stamp_ns
-from ilc_ros.transport.protocol import event_msg, parse_event
+from ilc_ros.transport.protocol import (
+    Abort,
+    PlantDone,
+    Prepare,
+    Shutdown,
+    Start,
+    Started,
+    parse_event,
+)
 
 
 class SimPlantNode(IlcNode):
@@ -58,7 +65,7 @@ class SimPlantNode(IlcNode):
         self.plant = build_plant(self.cfg, build_model(self.cfg), self.period_ns * 1e-9)
         self.step_timeout = float(self.cfg["graph"]["step_timeout"])
         self.ref_msg: JointTrajectory | None = None
-        self.prepared: dict[str, Any] | None = None
+        self.prepared: Prepare | None = None
         self.trial = -1
         self.started = -1
         self.resent = 0
@@ -95,26 +102,26 @@ class SimPlantNode(IlcNode):
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
-        if ev["event"] == "prepare":
+        if isinstance(ev, Prepare):
             self.prepared = ev
-        elif ev["event"] == "start" and ev["trial"] == self.trial != self.started:
+        elif isinstance(ev, Start) and ev.trial == self.trial != self.started:
             self.start_trial()
-        elif ev["event"] == "abort":
+        elif isinstance(ev, Abort):
             self.end_trial("aborted")
-        elif ev["event"] == "shutdown":
+        elif isinstance(ev, Shutdown):
             self.finish(0)
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         ev, msg = self.prepared, self.ref_msg
-        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev["start_ns"]:
+        if ev is None or msg is None or stamp_ns(msg.header.stamp) != ev.start_ns:
             resp.success, resp.message = False, "no reference for the prepared trial yet"
             return resp
         try:
-            start, ref = reference_table(msg, self.joints, int(ev["n_samples"]), self.period_ns)
+            start, ref = reference_table(msg, self.joints, ev.n_samples, self.period_ns)
         except IlcError as exc:
             resp.success, resp.message = False, f"bad reference: {exc}"
             return resp
-        self.trial, self.start_ns, self.n_samples = int(ev["trial"]), start, ref.q.shape[0]
+        self.trial, self.start_ns, self.n_samples = ev.trial, start, ref.q.shape[0]
         self.plant.reset(ref.q[0], ref.qd[0], self.trial)
         self.i, self.waiting_since = -1, None
         resp.success, resp.message = True, f"trial {self.trial} reset at q_d(0)"
@@ -123,7 +130,7 @@ class SimPlantNode(IlcNode):
     def start_trial(self) -> None:
         self.started = self.trial  # a repeated start (lost-event resend) is ignored
         self.resent = 0
-        self.events.publish(event_msg("started", self.trial))
+        self.events.publish(Started(self.trial).to_msg())
         if self.mode == "lockstep":
             self.true_q = np.full((self.n_samples, len(self.joints)), np.nan)
             self.publish_sample(0)
@@ -212,7 +219,7 @@ class SimPlantNode(IlcNode):
         # The whole trial's truth in one message: the manager scores it without a
         # callback per sample on the critical path.
         self.traj_pub.publish(feedforward_msg(self.true_q))
-        self.events.publish(event_msg("plant_done", self.trial, status=status, **stats))
+        self.events.publish(PlantDone(self.trial, status=status, stats=stats).to_msg())
         if self.mode == "realtime":
             gc.enable()
 

@@ -37,8 +37,10 @@ from rosbags.typesys import Stores, get_typestore
 from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.metrics import rmse
-from ilc_ros.core.trajectory import Knots, ReferenceTable
+from ilc_ros.core.joints import JointMap
+from ilc_ros.core.metrics import score
+from ilc_ros.core.trajectory import ReferenceTable
+from ilc_ros.core.trial import grid_index
 from ilc_ros.recording.writer import (
     BAG_METADATA,
     CONFIG_ATTACHMENT,
@@ -49,6 +51,8 @@ from ilc_ros.recording.writer import (
     bag_status,
     mcap_file,
 )
+from ilc_ros.transport.messages import feedforward_from_msg, reference_from_msg, stamp_ns
+from ilc_ros.transport.protocol import Start, event_from_dict
 
 __all__ = [
     "TrialRecord",
@@ -218,10 +222,6 @@ def deserialize_cdr(typestore: Any, rawdata: bytes | memoryview, typename: str) 
     return message
 
 
-def _stamp_ns(stamp: Any) -> int:
-    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
-
-
 def trial_index_of(path: Path) -> int | None:
     """The index in a ``trial_XXXX`` directory name, or None."""
     m = _TRIAL_DIR.match(Path(path).name)
@@ -289,33 +289,19 @@ def read_config_yaml(path: Path) -> str:
 
 
 class _Grid:
-    """Maps stamped messages to samples and joint names to columns."""
+    """A trial's grid and joint order: where a stamped message's values go."""
 
     def __init__(self, start_ns: int, period_ns: int, n_samples: int, joints: list[str]) -> None:
         self.start_ns = start_ns
         self.period_ns = period_ns
         self.n_samples = n_samples
         self.joints = joints
-        self._cols: dict[tuple[str, ...], np.ndarray] = {}
+        self.jmap = JointMap(joints)  # the nodes' joint map
 
-    def sample(self, stamp_ns: int) -> int | None:
-        d = stamp_ns - self.start_ns
-        i, r = divmod(d, self.period_ns)
-        if r or not 0 <= i < self.n_samples:
-            return None
-        return i
-
-    def columns(self, names: list[str], topic: str) -> np.ndarray:
-        key = tuple(names)
-        cols = self._cols.get(key)
-        if cols is None:
-            pos = {nm: k for k, nm in enumerate(names)}
-            absent = [j for j in self.joints if j not in pos]
-            if absent:
-                raise BagError(f"{topic}: joints {absent} missing (message has {names})")
-            cols = np.array([pos[j] for j in self.joints], dtype=np.intp)
-            self._cols[key] = cols
-        return cols
+    def sample(self, ns: int) -> int | None:
+        """The grid sample stamped ``ns`` [ns] (:func:`~ilc_ros.core.trial.grid_index`)."""
+        i = grid_index(ns, self.start_ns, self.period_ns, self.n_samples)
+        return None if i < 0 else i
 
 
 @dataclass
@@ -336,19 +322,15 @@ def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
     out = _Stamped(np.full(shape, np.nan), np.full(shape, np.nan), np.full(shape, np.nan),
                    np.zeros(grid.n_samples, dtype=bool))
     for msg in msgs:
-        i = grid.sample(_stamp_ns(msg.header.stamp))
+        i = grid.sample(stamp_ns(msg.header.stamp))
         if i is None:
             out.off_grid += 1
             continue
-        try:
-            cols = grid.columns(list(msg.name), topic)
-        except BagError:
-            out.malformed += 1
-            continue
-        fields = [np.asarray(src, dtype=np.float64) for src in
-                  (msg.position, msg.velocity, msg.effort)]
-        if any(len(f) and (len(f) != len(msg.name) or not np.all(np.isfinite(f)))
-               for f in fields):
+        try:  # a field may be empty; one present must name every joint, finitely
+            fields = [grid.jmap.take(list(msg.name), src, what) if len(src) else None
+                      for src, what in ((msg.position, "position"),
+                                        (msg.velocity, "velocity"), (msg.effort, "effort"))]
+        except IlcError:
             out.malformed += 1
             continue
         if out.seen[i]:
@@ -356,8 +338,8 @@ def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
             continue
         out.seen[i] = True
         for dst, f in zip((out.position, out.velocity, out.effort), fields, strict=True):
-            if len(f):
-                dst[i] = f[cols]
+            if f is not None:
+                dst[i] = f
     return out
 
 
@@ -371,23 +353,14 @@ def _reference(msg: Any, grid: tuple[int, int] | None
     a grid the points themselves must be the grid (uniform, from 0).
     """
     joints = [str(j) for j in msg.joint_names]
-    pts = msg.points
-    n_k, n = len(pts), len(joints)
+    n_k, n = len(msg.points), len(joints)
     if n == 0 or n_k < 2:
         raise BagError(f"{tp.REFERENCE}: needs joints and >= 2 points, has {n} and {n_k}")
-    t_ns = np.array([_stamp_ns(p.time_from_start) for p in pts], dtype=np.int64)
-    if t_ns[0] != 0 or np.any(np.diff(t_ns) <= 0):
-        raise BagError(f"{tp.REFERENCE}: point times must start at 0 and increase")
-    q = np.empty((n_k, n))
-    qd = np.empty((n_k, n))
-    qdd = np.empty((n_k, n))
-    for i, p in enumerate(pts):
-        for dst, src, what in ((q, p.positions, "positions"), (qd, p.velocities, "velocities"),
-                               (qdd, p.accelerations, "accelerations")):
-            if len(src) != n:
-                raise BagError(f"{tp.REFERENCE}: point {i} has {len(src)} {what} for {n} joints")
-            dst[i] = src
-    start = _stamp_ns(msg.header.stamp)
+    try:
+        start, knots = reference_from_msg(msg, joints)  # what the nodes read it with
+    except IlcError as exc:
+        raise BagError(f"{tp.REFERENCE}: {exc}") from exc
+    t_ns, q, qd, qdd = knots.t_ns, knots.q, knots.qd, knots.qdd
     uniform = bool(np.all(t_ns == np.arange(n_k) * t_ns[1]))
     if grid is None or (uniform and int(t_ns[1]) == grid[1]):  # points on the control grid
         period = int(t_ns[1])
@@ -397,7 +370,7 @@ def _reference(msg: Any, grid: tuple[int, int] | None
         return joints, start, period, q, qd, qdd
     n_s, period = grid
     try:
-        table = ReferenceTable.from_knots(Knots(t_ns, q, qd, qdd), n_s, period)
+        table = ReferenceTable.from_knots(knots, n_s, period)
     except IlcError as exc:
         raise BagError(f"{tp.REFERENCE}: {exc}") from exc
     return joints, start, period, table.q, table.qd, table.qdd
@@ -414,27 +387,16 @@ def _grid_of(config: dict[str, Any]) -> tuple[int, int] | None:
 
 
 def _matrix(msg: Any, n_s: int, n: int, topic: str) -> np.ndarray:
-    dims = list(msg.layout.dim)
-    data = np.asarray(msg.data, dtype=np.float64)
-    shape = tuple(int(d.size) for d in dims)
-    labels = [str(d.label) for d in dims]
-    if len(dims) != 2 or shape != (n_s, n) or data.size != n_s * n:
-        raise BagError(f"{topic}: layout {labels} {shape} with {data.size} values, expected "
-                       f"['samples', 'joints'] ({n_s}, {n})")
-    if labels != ["samples", "joints"]:
-        raise BagError(f"{topic}: layout labels {labels}, expected ['samples', 'joints']")
-    off = int(msg.layout.data_offset)
-    return np.ascontiguousarray(data[off:off + n_s * n].reshape(n_s, n))
+    """The (n_s, n) array of a Float64MultiArray, read as the nodes read it."""
+    try:
+        return feedforward_from_msg(msg, (n_s, n))
+    except IlcError as exc:
+        raise BagError(f"{topic}: {exc}") from exc
 
 
 def _rmse_present(q_des: FloatArray, q: FloatArray) -> FloatArray:
-    """RMSE over the samples that have a position, as the iteration manager computes it."""
-    got = ~np.isnan(q[:, 0])
-    if got.all():
-        return rmse(q_des, q)
-    if not got.any():
-        return np.full(q_des.shape[1], np.nan)
-    return rmse(q_des[got], q[got])
+    """RMSE over the samples that have a position, as the iteration manager scores them."""
+    return score(q_des, q)[0]
 
 
 # -- the reader --------------------------------------------------------------------------------
@@ -493,16 +455,16 @@ class _Bag:
             self.events.append(ev if isinstance(ev, dict)
                                else {"event": "invalid", "raw": str(msg.data)})
             self.event_log.append(log_ns)
+        starts = [(e, ts) for e, ts in zip(map(event_from_dict, self.events), self.event_log,
+                                           strict=True) if isinstance(e, Start)]
         if self.trial is None:
-            self.trial = next((int(e["trial"]) for e in self.events if e.get("event") == "start"
-                               and isinstance(e.get("trial"), int)), trial_index_of(self.path))
+            self.trial = starts[0][0].trial if starts else trial_index_of(self.path)
         # the first start event of this trial (the manager repeats it until the plant is done)
         self.start_log: int | None = None
         start_ns_ev: int | None = None
-        for e, ts in zip(self.events, self.event_log, strict=True):
-            if e.get("event") == "start" and e.get("trial", self.trial) == self.trial:
-                self.start_log = ts
-                start_ns_ev = int(e["start_ns"]) if "start_ns" in e else None
+        for e, ts in starts:
+            if e.trial == self.trial:
+                self.start_log, start_ns_ev = ts, e.start_ns
                 break
 
         refs = self.msgs(tp.REFERENCE)
@@ -510,7 +472,7 @@ class _Bag:
             raise BagError(f"{self.path}: no {tp.REFERENCE} message; the trial grid is unknown")
         ref_msg = refs[-1][1]
         if start_ns_ev is not None:
-            match = [m for _, m in refs if _stamp_ns(m.header.stamp) == start_ns_ev]
+            match = [m for _, m in refs if stamp_ns(m.header.stamp) == start_ns_ev]
             if not match:
                 raise BagError(f"{self.path}: no {tp.REFERENCE} stamped with the start event's "
                                f"start_ns {start_ns_ev}")

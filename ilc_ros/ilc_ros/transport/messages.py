@@ -108,17 +108,36 @@ def feedforward_msg(tau: FloatArray) -> Float64MultiArray:
     return msg
 
 
-def feedforward_from_msg(msg: Float64MultiArray) -> FloatArray:
-    """Inverse of :func:`feedforward_msg`; raises :class:`IlcShapeError` on a bad layout."""
-    dims = msg.layout.dim
-    if len(dims) != 2:
-        raise IlcShapeError(f"feedforward layout needs 2 dims, got {len(dims)}")
-    n_s, n = int(dims[0].size), int(dims[1].size)
+def feedforward_from_msg(msg: Any, shape: tuple[int, int] | None = None) -> FloatArray:
+    """Inverse of :func:`feedforward_msg`: the (N, n) array a Float64MultiArray holds.
+
+    Parameters
+    ----------
+    msg : Float64MultiArray (an rclpy or a bag's deserialised one)
+        Layout ``[samples, joints]``; ``data_offset`` is honoured.
+    shape : (int, int), optional
+        The (N, n) expected.
+
+    Raises
+    ------
+    IlcShapeError
+        The layout is not ``[samples, joints]``, is not ``shape``, or does not match the
+        data's length.
+    """
+    dims = list(msg.layout.dim)
+    labels = [str(d.label) for d in dims]
+    got = tuple(int(d.size) for d in dims)
     data = np.frombuffer(msg.data, dtype=np.float64) if isinstance(msg.data, array.array) \
         else np.asarray(msg.data, dtype=np.float64)
-    if data.shape[0] != n_s * n:
-        raise IlcShapeError(f"feedforward holds {data.shape[0]} values, layout {n_s}x{n}")
-    return data.reshape(n_s, n).copy()
+    off = int(msg.layout.data_offset)
+    expect = "" if shape is None else f" {shape}"
+    if len(dims) != 2 or (shape is not None and got != shape) \
+            or data.shape[0] != off + got[0] * got[1]:
+        raise IlcShapeError(f"layout {labels} {got} with {data.shape[0]} values, expected "
+                            f"['samples', 'joints']{expect}")
+    if labels != ["samples", "joints"]:
+        raise IlcShapeError(f"layout labels {labels}, expected ['samples', 'joints']")
+    return data[off:off + got[0] * got[1]].reshape(got).copy()
 
 
 def array_crc(tau: FloatArray) -> int:
