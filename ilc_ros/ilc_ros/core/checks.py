@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import zlib
 from typing import Any
 
 import numpy as np
@@ -12,7 +13,7 @@ from ilc_ros.core.errors import IlcShapeError, IlcValueError
 
 FloatArray = NDArray[np.float64]
 
-__all__ = ["FloatArray", "as_vector", "as_matrix", "check_finite", "clip"]
+__all__ = ["FloatArray", "as_vector", "as_matrix", "check_finite", "clip", "array_crc"]
 
 
 def _clip_ufunc() -> Any:
@@ -89,3 +90,8 @@ def check_finite(arr: FloatArray, name: str) -> None:
     if not np.isfinite(arr).all():  # the method: half the cost of np.all(...) per call
         bad = np.flatnonzero(~np.isfinite(np.ravel(arr)))
         raise IlcValueError(f"{name}: non-finite value at flat index {bad[:5].tolist()}")
+
+
+def array_crc(x: FloatArray) -> int:
+    """CRC-32 of an array's float64 bytes: names a memory in trial events."""
+    return zlib.crc32(np.ascontiguousarray(x, dtype=np.float64).tobytes())

@@ -110,6 +110,29 @@ class HardwarePhase:
         self.samples: list[tuple[int, FloatArray]] = []
         self.n_home = 0
 
+    def observe(self, ns: int, q: FloatArray, v: FloatArray) -> bool:
+        """The arm's latest sample (stamp [ns], q [rad], v [rad/s]); False if not newer."""
+        if self.latest is not None and ns <= self.latest[0]:
+            return False  # a repeated stamp: nothing new
+        self.latest = (ns, q, v)
+        return True
+
+    def next_trial(self) -> None:
+        """A new trial of the run: it is homed for afresh, with three attempts again."""
+        self.homed, self.attempts = False, 0
+
+    def begin_trial(self) -> None:
+        """The arm is homed: the phase now prepared is the trial itself."""
+        self.homing = False
+
+    def end_homing(self, settled: bool) -> None:
+        """The homing move is over; ``settled``: the arm rests at q_d(0)."""
+        self.homed = settled
+
+    def record(self, ns: int, q: FloatArray) -> None:
+        """A trial's sample: stamp [ns] and q (n,) [rad], scored by :meth:`score`."""
+        self.samples.append((ns, q))
+
     def plan_homing(self) -> tuple[Knots, int] | None:
         """Knots and sample count of a move from the latest sample to q_d(0), or None."""
         if self.latest is None:

@@ -1,4 +1,4 @@
-"""ILC update laws and the monitor that watches them (ARCHITECTURE §5).
+"""ILC update laws and the monitor that watches them (docs/design.md, "Learning laws").
 
 All laws share one interface: ``update(tau_ilc, tau_fb) -> tau_ilc_next`` on a trial's
 time grid, with (N, n) arrays in N·m. The memory before the first trial is zero

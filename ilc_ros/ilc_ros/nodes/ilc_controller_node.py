@@ -16,7 +16,7 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
 from ilc_ros import topics
-from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.checks import FloatArray, array_crc
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
@@ -25,7 +25,7 @@ from ilc_ros.core.learning import LearningLaw
 from ilc_ros.core.trial import TrialClock, nearest_index
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
-from ilc_ros.transport.messages import array_crc, feedforward_from_msg, feedforward_msg
+from ilc_ros.transport.messages import feedforward_from_msg, feedforward_msg
 from ilc_ros.transport.protocol import Abort, End, Event, Learned, Prepare, Start
 
 #: After the end event, wait this long [s] for the last sample's feedback (what follows

@@ -8,7 +8,6 @@ messages and a bag's deserialised ones (``recording.reader``) alike.
 from __future__ import annotations
 
 import array
-import zlib
 from typing import Any
 
 import numpy as np
@@ -24,7 +23,7 @@ from ilc_ros.transport.cdr import NS, RawJointState
 
 __all__ = [
     "stamp_ns", "ns_time", "raw_joint_state", "reference_msg", "reference_from_msg",
-    "reference_table", "feedforward_msg", "feedforward_from_msg", "array_crc",
+    "reference_table", "feedforward_msg", "feedforward_from_msg",
 ]
 
 
@@ -138,8 +137,3 @@ def feedforward_from_msg(msg: Any, shape: tuple[int, int] | None = None) -> Floa
     if labels != ["samples", "joints"]:
         raise IlcShapeError(f"layout labels {labels}, expected ['samples', 'joints']")
     return data[off:off + got[0] * got[1]].reshape(got).copy()
-
-
-def array_crc(tau: FloatArray) -> int:
-    """CRC-32 of an array's float64 bytes: names a memory in trial events."""
-    return zlib.crc32(np.ascontiguousarray(tau, dtype=np.float64).tobytes())
