@@ -134,7 +134,7 @@ def test_message_definition_format() -> None:
 
 def test_message_definition_without_msg_files(monkeypatch: pytest.MonkeyPatch) -> None:
     """Without installed .msg files the definition comes from rosbags' Jazzy type store."""
-    import ilc_ros.recording.writer as w
+    import ilc_ros.recording.definitions as w
 
     monkeypatch.setattr(w, "_msg_file", lambda pkg, name: None)
     w.message_definition.cache_clear()

@@ -1,20 +1,18 @@
 """rosbag2-compatible MCAP trial bags: writing, crash recovery and reading (no ROS needed).
 
+Modules: ``writer`` (:class:`TrialBagWriter`), ``bagfile`` (its MCAP file), ``layout``
+(names, ``metadata.yaml``, :class:`BagError`), ``definitions`` (message definitions, type
+hashes, QoS), ``recovery`` (a bag's state, recovery after a crash), ``reader`` (a bag back
+into arrays), ``offload`` (the writer in a child process).
+
 - :class:`TrialBagWriter` writes one trial's bag from serialized CDR bytes.
 - :func:`bag_status`, :func:`bag_is_complete`, :func:`recover_bag` deal with crashes.
 - :func:`read_trial_bag` turns a bag into numpy arrays on the trial's time grid;
   :func:`rmse_from_bag` recomputes the runner's per-joint RMSE from a bag alone.
 """
 
-from ilc_ros.recording.reader import (
-    TrialRecord,
-    list_trial_bags,
-    read_config_yaml,
-    read_trial_bag,
-    rmse_from_bag,
-    trial_index_of,
-)
-from ilc_ros.recording.writer import (
+from ilc_ros.recording.definitions import message_definition, type_description_hash
+from ilc_ros.recording.layout import (
     BAG_METADATA,
     CONFIG_ATTACHMENT,
     CONFIG_METADATA,
@@ -25,14 +23,18 @@ from ilc_ros.recording.writer import (
     RECOVERY_METADATA,
     BagError,
     BagStatus,
-    TrialBagWriter,
-    bag_is_complete,
-    bag_status,
     mcap_file,
-    message_definition,
-    recover_bag,
-    type_description_hash,
 )
+from ilc_ros.recording.reader import (
+    TrialRecord,
+    list_trial_bags,
+    read_config_yaml,
+    read_trial_bag,
+    rmse_from_bag,
+    trial_index_of,
+)
+from ilc_ros.recording.recovery import bag_is_complete, bag_status, recover_bag
+from ilc_ros.recording.writer import TrialBagWriter
 
 __all__ = [
     "TrialBagWriter", "BagError", "BagStatus", "bag_status", "bag_is_complete", "recover_bag",

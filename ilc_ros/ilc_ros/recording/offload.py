@@ -21,7 +21,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.recording.writer import BagError, TrialBagWriter
+from ilc_ros.recording.layout import BagError
+from ilc_ros.recording.writer import TrialBagWriter
 
 __all__ = ["BagWriterProcess", "OffloadedBag"]
 

@@ -1,6 +1,6 @@
 """Read a trial bag back into numpy arrays on the trial's time grid (no ROS needed).
 
-Conventions (:mod:`ilc_ros.topics`, ARCHITECTURE §2):
+Conventions (:mod:`ilc_ros.topics`; docs/design.md, section 2):
 
 - ``/ilc/reference`` (JointTrajectory) defines the grid: ``header.stamp`` = trial start
   ``start_ns``; point ``i`` has ``time_from_start = i * period_ns`` and holds q_d, q̇_d, q̈_d
@@ -41,16 +41,14 @@ from ilc_ros.core.joints import JointMap
 from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import grid_index
-from ilc_ros.recording.writer import (
+from ilc_ros.recording.layout import (
     BAG_METADATA,
     CONFIG_ATTACHMENT,
     CONFIG_METADATA,
     BagError,
-    _has_footer,
-    _scan,
-    bag_status,
     mcap_file,
 )
+from ilc_ros.recording.recovery import bag_status, has_footer, scan
 from ilc_ros.transport.messages import feedforward_from_msg, reference_from_msg, stamp_ns
 from ilc_ros.transport.protocol import Start, event_from_dict
 
@@ -86,7 +84,7 @@ class TrialRecord:
     path : Path
         The bag directory.
     status : str
-        :func:`~ilc_ros.recording.writer.bag_status` of the bag (``complete`` or
+        :func:`~ilc_ros.recording.recovery.bag_status` of the bag (``complete`` or
         ``incomplete``).
     trial : int or None
         Trial index (from the bag, else the start event, else the directory name).
@@ -240,7 +238,7 @@ def list_trial_bags(run_dir: Path) -> list[Path]:
     -------
     list of Path
         Every ``trial_XXXX`` directory, whatever its state (see
-        :func:`~ilc_ros.recording.writer.bag_status`); empty if there is no ``bags/``.
+        :func:`~ilc_ros.recording.recovery.bag_status`); empty if there is no ``bags/``.
     """
     bags = Path(run_dir) / "bags"
     if not bags.is_dir():
@@ -255,15 +253,15 @@ def _mcap_metadata(path: Path) -> dict[str, dict[str, str]]:
     Works on an interrupted file too (read front to back, up to where it is cut).
     """
     f = mcap_file(path)
-    if _has_footer(f):
+    if has_footer(f):
         with f.open("rb") as fh:
             reader = make_reader(fh)
             records = [(m.name, dict(m.metadata)) for m in reader.iter_metadata()]
             attachments = [(a.name, bytes(a.data)) for a in reader.iter_attachments()]
     else:
-        scan = _scan(f)
-        records = [(m.name, dict(m.metadata)) for m in scan.metadata]
-        attachments = [(a.name, bytes(a.data)) for a in scan.attachments]
+        found = scan(f)
+        records = [(m.name, dict(m.metadata)) for m in found.metadata]
+        attachments = [(a.name, bytes(a.data)) for a in found.attachments]
     out = dict(records)
     if CONFIG_METADATA not in out:
         for name, data in attachments:
@@ -548,7 +546,7 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
     Raises
     ------
     BagError
-        The bag is interrupted (run :func:`~ilc_ros.recording.writer.recover_bag`), being
+        The bag is interrupted (run :func:`~ilc_ros.recording.recovery.recover_bag`), being
         written, missing, has no reference, or breaks the topic conventions.
     """
     bag = _Bag(Path(path), topics)
