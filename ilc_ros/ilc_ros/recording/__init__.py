@@ -3,7 +3,8 @@
 Modules: ``writer`` (:class:`TrialBagWriter`), ``bagfile`` (its MCAP file), ``layout``
 (names, ``metadata.yaml``, :class:`BagError`), ``definitions`` (message definitions, type
 hashes, QoS), ``recovery`` (a bag's state, recovery after a crash), ``reader`` (a bag back
-into arrays), ``offload`` (the writer in a child process).
+into a ``record``, through ``bag``, the open bag on the trial's grid), ``catalog`` (a run's
+bags, their metadata) and ``offload`` (the writer in a child process).
 
 - :class:`TrialBagWriter` writes one trial's bag from serialized CDR bytes.
 - :func:`bag_status`, :func:`bag_is_complete`, :func:`recover_bag` deal with crashes.
