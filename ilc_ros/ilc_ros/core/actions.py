@@ -80,9 +80,8 @@ class CallReset:
 
 @dataclass(frozen=True)
 class Log:
-    level: str  #: info, warn, error or fatal
+    level: str  #: info, warn (at most once a second), error or fatal
     text: str
-    throttle: bool = False  #: at most once a second
 
 
 @dataclass(frozen=True)

@@ -160,7 +160,7 @@ class Sequencer:
     def on_reset(self, success: bool, message: str) -> list[Action]:
         """The plant's answer to :class:`CallReset`."""
         if not success:
-            self.out.append(act.Log("warn", f"plant reset refused: {message}", throttle=True))
+            self.out.append(act.Log("warn", f"plant reset refused: {message}"))
             now = self.clock.monotonic()
             if now - self.ref_sent > 1.0:
                 # The controllers may all be ready before the plant's subscriptions

@@ -1,9 +1,7 @@
 """Iteration manager: runs trials 0..N, scores them, owns and stores the ILC memory.
 
-The protocol is :class:`~ilc_ros.core.sequencer.Sequencer`'s; this node feeds it the
-events, the true or measured positions, the ILC node's update and the plant's reset
-answers, and carries out its actions. The run is written under ``manager.out_dir``
-(atomically): ``summary.json`` and ``memory/``.
+The protocol is :class:`~ilc_ros.core.sequencer.Sequencer`'s: this node feeds it and
+carries out its actions. The run goes to ``manager.out_dir``: summary.json, memory/.
 """
 
 from __future__ import annotations
@@ -65,7 +63,8 @@ class IterationManagerNode(IlcNode):
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
         self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
-        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_subscription(String, topics.EVENTS,
+                                 lambda m: self.act(self.seq.on_event(parse_event(m))), EVENT_QOS)
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD_NEXT, self.on_next,
                                  LATCHED_QOS)
         if self.mode == "hardware":
@@ -74,7 +73,8 @@ class IterationManagerNode(IlcNode):
             self.create_subscription(Float64MultiArray, topics.TRUE_TRAJECTORY,
                                      self.on_true_trajectory, LATCHED_QOS)
         self.reset_cli = self.create_client(Trigger, topics.RESET_SERVICE)
-        self.create_timer(0.05, self.tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.create_timer(0.05, lambda: self.act(self.seq.tick(self.reset_cli.service_is_ready())),
+                          clock=Clock(clock_type=ClockType.STEADY_TIME))
         if resume:
             try:
                 k, done = resume_point(self.out)
@@ -87,12 +87,6 @@ class IterationManagerNode(IlcNode):
             self.act(self.seq.begin())
         self.get_logger().info(f"{iterations + 1} trials of {exp.duration:g} s; run directory "
                                f"{self.out}; starting at trial {self.seq.k}")
-
-    def tick(self) -> None:
-        self.act(self.seq.tick(can_reset=self.reset_cli.service_is_ready()))
-
-    def on_event(self, msg: String) -> None:
-        self.act(self.seq.on_event(parse_event(msg)))
 
     def on_sample(self, msg: JointState) -> None:
         if (state := self.admit_state(self.guard, msg)) is not None:
@@ -118,8 +112,8 @@ class IterationManagerNode(IlcNode):
 
     def on_reset_done(self, fut: object) -> None:
         resp = fut.result()  # type: ignore[attr-defined]
-        ok = resp is not None and resp.success
-        self.act(self.seq.on_reset(ok, getattr(resp, "message", "")))
+        self.act(self.seq.on_reset(resp is not None and resp.success,
+                                   getattr(resp, "message", "")))
 
     def act(self, actions: list[act.Action]) -> None:
         """Carry out the sequencer's actions, in order."""
@@ -136,9 +130,15 @@ class IterationManagerNode(IlcNode):
             elif isinstance(a, act.CallReset):
                 self.reset_cli.call_async(Trigger.Request()).add_done_callback(
                     self.on_reset_done)
-            elif isinstance(a, act.Log):
-                getattr(log, a.level)(a.text, **({"throttle_duration_sec": 1.0}
-                                                 if a.throttle else {}))
+            elif isinstance(a, act.Log):  # (rclpy wants one call site per severity)
+                if a.level == "info":
+                    log.info(a.text)
+                elif a.level == "warn":
+                    log.warn(a.text, throttle_duration_sec=1.0)
+                elif a.level == "error":
+                    log.error(a.text)
+                else:
+                    log.fatal(a.text)
             elif isinstance(a, act.Finish):
                 self.finish(a.code)
 
