@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 from conftest import ROOT
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
 
 def test_colcon_build_and_run_installed_executable(tmp_path: Path,

@@ -26,6 +26,7 @@ def _wait_for(pred: Callable[[], object], timeout: float) -> bool:
     return False
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("victim", ["pd_controller_node", "effort_mixer_node"])
 def test_killed_node_is_named_and_nothing_is_left(victim: str, tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:

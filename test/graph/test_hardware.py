@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_runner
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
 STANDIN = Path(__file__).with_name("standin_hardware.py")
 

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from conftest import PYTHON, ROOT, RUNNER, processes_mentioning
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
 PAPER = str(ROOT / "config" / "paper.yaml")
 

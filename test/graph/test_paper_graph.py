@@ -13,7 +13,7 @@ from ilc_ros.core.config import load_config
 from ilc_ros.core.metrics import PAPER_TABLE2
 from ilc_ros.offline import run_offline
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
 PAPER = ROOT / "config" / "paper.yaml"
 

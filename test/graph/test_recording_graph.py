@@ -23,7 +23,7 @@ from rosbags.highlevel import AnyReader
 
 from ilc_ros import topics
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
 PAPER = str(ROOT / "config" / "paper.yaml")
 PER_SAMPLE = (topics.JOINT_STATES, topics.COMMANDS, topics.EFFORT_ID, topics.EFFORT_FB,

@@ -21,6 +21,7 @@ def _trials(out: Path) -> list[dict]:
     return json.loads((out / "summary.json").read_text())["trials"]
 
 
+@pytest.mark.slow
 def test_resume_after_killing_the_manager(tmp_path: Path, ros_graph: dict[str, str]) -> None:
     whole = tmp_path / "whole"
     res = run_runner([*ARGS, "--out", str(whole)], env=ros_graph)

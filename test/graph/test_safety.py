@@ -70,6 +70,7 @@ def test_envelope_abort_in_realtime_holds_the_arm(tmp_path: Path,
     assert "holding the arm (PD plus gravity): trial 0 aborted" in log
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("victim", sorted(SOURCE))
 def test_controller_killed_in_realtime_is_held_aborted_and_named(
         victim: str, tmp_path: Path, ros_graph: dict[str, str]) -> None:
@@ -97,6 +98,7 @@ def test_controller_killed_in_realtime_is_held_aborted_and_named(
                                   np.load(mem / f"trial_{k:04d}.npy"))
 
 
+@pytest.mark.slow
 def test_fuzzed_topics_change_nothing_finite(tmp_path: Path,
                                              ros_graph: dict[str, str]) -> None:
     env = dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))

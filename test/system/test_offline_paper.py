@@ -25,6 +25,9 @@ from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.metrics import PAPER_TABLE2
 from ilc_ros.offline import OfflineResult, run_offline
 
+# The paper's 11 trials and the robust law's 50, offline: minutes on a loaded machine.
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 TABLE2_CSV = REPO.parent / "shared" / "reference" / "paper_table2.csv"
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
