@@ -12,6 +12,7 @@ __all__ = [
     "IlcShapeError",
     "IlcValueError",
     "IlcModelError",
+    "IlcTimeoutError",
 ]
 
 
@@ -59,3 +60,7 @@ class IlcModelError(IlcError, RuntimeError):
     def __init__(self, message: str, about_joints: bool = False) -> None:
         super().__init__(message)
         self.about_joints = about_joints
+
+
+class IlcTimeoutError(IlcError, TimeoutError):
+    """An input the protocol waits for did not come in time (e.g. lockstep's command)."""

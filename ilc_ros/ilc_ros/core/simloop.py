@@ -11,21 +11,24 @@ realtime (:class:`RealtimeLoop`)
     command and publishes only the current sample.
 
 Times are passed in: ``now`` [s] on a monotonic clock, ``due``/``wall`` [s] on
-``time.perf_counter``'s.
+``time.perf_counter``'s. :class:`SimSession` holds the trial protocol around them (reset
+at q_d(0), start, steps, end) for the plant node, which only converts and publishes.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray, as_vector
-from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.errors import IlcError, IlcTimeoutError, IlcValueError
+from ilc_ros.core.experiment import build_model, build_plant
 from ilc_ros.core.plant import Plant
 from ilc_ros.core.timing import HoldStepper
+from ilc_ros.core.trial import Handshake
 
-__all__ = ["LockstepLoop", "RealtimeLoop", "check_command"]
+__all__ = ["DONE", "LockstepLoop", "RealtimeLoop", "SimSession", "Step", "check_command"]
 
 #: The first sample is sent again after this long [s] without a command, this many times.
 FIRST_WAIT, FIRST_RESENDS = 1.0, 5
@@ -158,3 +161,167 @@ class RealtimeLoop:
         self.deadline = due + (nxt[1] + 1) * self.period
         self.i = nxt[0]
         return nxt[0]
+
+
+#: What a step of :class:`SimSession` asks of its node: publish this sample (int), end the
+#: trial (:data:`DONE`), or nothing (None).
+DONE: Literal["done"] = "done"
+Step = int | Literal["done"] | None
+
+
+class SimSession:
+    """The simulated arm's trials: the prepare/reset handshake, start, steps and end.
+
+    The node converts and publishes; what each input means is decided here. Times are
+    passed in (see the module notes); every stamp is ``start_ns + i * period_ns``.
+
+    Parameters
+    ----------
+    plant : Plant
+    period_ns : int [ns]
+        The grid period of ``trial.rate``.
+    lockstep : bool
+        Lockstep (:class:`LockstepLoop`) or real time (:class:`RealtimeLoop`).
+    step_timeout : float [s]
+        Lockstep's longest wait for a sample's command.
+    """
+
+    def __init__(self, plant: Plant, period_ns: int, lockstep: bool,
+                 step_timeout: float) -> None:
+        self.plant, self.period_ns, self.lockstep = plant, period_ns, lockstep
+        self.step_timeout = step_timeout
+        self.handshake = Handshake()  # the prepared trial and its reference
+        self.trial = self.started = -1  #: the trial reset last, and started last
+        self.loop: LockstepLoop | RealtimeLoop | None = None
+        #: (n,) [N·m]: the actuators' limits, which :func:`check_command` checks against
+        self.effort_limit = np.full(plant.n, np.inf)
+
+    @classmethod
+    def from_config(cls, cfg: dict[str, Any], lockstep: bool) -> SimSession:
+        """The arm of ``plant.*`` at ``trial.rate``, ``robot.effort_limit`` and
+        ``graph.step_timeout`` of a validated config (relative paths from
+        ``cfg['config_dir']``)."""
+        period_ns = round(1e9 / cfg["trial"]["rate"])
+        plant = build_plant(cfg, build_model(cfg), period_ns * 1e-9)
+        sim = cls(plant, period_ns, lockstep, float(cfg["graph"]["step_timeout"]))
+        sim.effort_limit = np.asarray(cfg["robot"]["effort_limit"], dtype=np.float64)
+        return sim
+
+    @property
+    def sample(self) -> int:
+        """The sample published last (-1 with no trial running)."""
+        return self.loop.i if self.loop is not None else -1
+
+    def reset(self) -> str | None:
+        """The reset service: the plant at the prepared trial's q_d(0), q̇_d(0) (A2).
+
+        Returns
+        -------
+        str or None
+            Why it cannot be reset (no reference for the prepared trial yet, or a bad
+            one); None when it was.
+        """
+        try:
+            found = self.handshake.candidate()
+        except IlcError as exc:
+            return f"bad reference: {exc}"
+        if found is None:
+            return "no reference for the prepared trial yet"
+        self.trial, tr = found[0].trial, found[1]
+        self.handshake.confirm(tr)
+        self.plant.reset(tr.ref.q[0], tr.ref.qd[0], self.trial)
+        self.loop = None
+        return None
+
+    def start(self, trial: int, wall_ns: int, now: float) -> bool:
+        """The manager's ``start`` of ``trial`` at ``wall_ns`` [ns] (wall clock), ``now``
+        [s]: whether the trial starts (it is the one reset last, not started yet, and its
+        reference is in). A repeated start (a lost-event resend) is ignored."""
+        tr = self.handshake.trial
+        if trial != self.trial or trial == self.started or tr is None:
+            return False
+        self.started = self.trial
+        if self.lockstep:
+            self.loop = LockstepLoop(self.plant, tr.start_ns, tr.period_ns, tr.n_samples,
+                                     self.step_timeout)
+        else:
+            lead = (tr.start_ns - wall_ns) * 1e-9
+            self.loop = RealtimeLoop(self.plant, tr.start_ns, tr.period_ns, tr.n_samples,
+                                     now + max(lead, 0.0))
+        return True
+
+    def stamp(self, i: int) -> int:
+        """Stamp [ns] of sample ``i`` of the trial reset last (0 before any)."""
+        tr = self.handshake.trial
+        return tr.start_ns + i * self.period_ns if tr is not None else 0
+
+    def published(self, i: int, now: float) -> None:
+        """Sample ``i`` went out at ``now`` [s]."""
+        loop = self.loop
+        if isinstance(loop, RealtimeLoop):
+            loop.stepper.sampled(i, now)
+        elif isinstance(loop, LockstepLoop):
+            loop.publish(i, now)
+
+    def command(self, tau: FloatArray) -> Step:
+        """A checked command (:func:`check_command`). Raises IlcError: the plant failed."""
+        loop = self.loop
+        if isinstance(loop, RealtimeLoop):
+            loop.stepper.command(tau)
+        elif isinstance(loop, LockstepLoop) and loop.waiting_since is not None:
+            nxt = loop.command(tau)
+            if nxt is not None:
+                return nxt
+            if loop.done:
+                return DONE
+        return None
+
+    def answer(self, ns: int, now: float) -> None:
+        """Real time: sample ``ns`` [ns]'s command was confirmed at ``now`` [s] (raises
+        IlcError: the plant failed)."""
+        if isinstance(loop := self.loop, RealtimeLoop):
+            loop.stepper.answer(ns, now)
+
+    @property
+    def deadline(self) -> float | None:
+        """Real time: when [s] the next sample is due; None otherwise."""
+        return self.loop.deadline if isinstance(self.loop, RealtimeLoop) else None
+
+    def due(self, now: float) -> Step:
+        """Real time: the deadline came at ``now`` [s]. Raises IlcError: the plant failed."""
+        if not isinstance(loop := self.loop, RealtimeLoop):
+            return None
+        i = loop.due(now)
+        return DONE if i is None else i
+
+    def check(self, now: float) -> bool:
+        """Lockstep at ``now`` [s]: whether to send the first sample again (True).
+
+        Raises
+        ------
+        IlcTimeoutError
+            No command for the pending sample within the step timeout.
+        """
+        if not isinstance(loop := self.loop, LockstepLoop):
+            return False
+        verdict = loop.check(now)
+        if verdict == "timeout":
+            i, t = loop.i, loop.step_timeout
+            raise IlcTimeoutError(
+                f"no command for trial {self.trial} sample {i} (t = "
+                f"{i * self.period_ns * 1e-9:.3f} s) within graph.step_timeout = {t:g} s")
+        return verdict == "resend"
+
+    def fail(self) -> None:
+        """The plant failed: the trial is dropped, nothing is reported for it."""
+        self.loop = None
+
+    def end(self) -> tuple[FloatArray, dict[str, object]] | None:
+        """The trial ends (done or aborted): its true positions (N, n) [rad] (NaN where not
+        run) and, in real time, its timing report; None when none had begun."""
+        loop = self.loop
+        if loop is None or loop.i < 0:
+            return None
+        self.loop = None
+        stats = loop.stepper.stats.report() if isinstance(loop, RealtimeLoop) else {}
+        return loop.true_q, stats

@@ -16,12 +16,14 @@ from typing import Any
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rclpy.clock import Clock, ClockType
 from rclpy.exceptions import InvalidParameterTypeException
 from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.task import Future
+from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
 from ilc_ros import topics
@@ -125,6 +127,10 @@ class IlcNode(Node):
         if now - self._reject_logged.get(what, -1e9) >= 1.0:
             self._reject_logged[what] = now
             self.get_logger().warn(f"rejected {what}: {exc} ({n} so far)")
+
+    def steady_timer(self, period: float, callback: Callable[[], None]) -> Timer:
+        """A timer of ``period`` [s] on the steady clock: it runs in lockstep's sim time too."""
+        return self.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def state_guard(self, model: RobotModel) -> StateGuard:
         """A :class:`~ilc_ros.core.safety.StateGuard` for ``robot.*`` and ``model``'s limits."""
