@@ -9,22 +9,28 @@ Prints, from one run on this machine:
 * real-time mode: the share of samples whose command arrived within one period (1 ms)
   of the state that caused it, and the p99 period jitter, for both layouts;
 * the size of one trial's bag;
-* what this machine allows a real-time loop at all: a bare SCHED_FIFO 1 kHz loop that
-  does nothing, alone for one trial's length (``--baseline``), with the same skip rule
-  and jitter figure as the plant.
+* what this machine allows a real-time loop at all: a bare 1 kHz loop that does nothing,
+  for one trial's length (``--baseline``), with the same skip rule and jitter figure as
+  the plant, for each ``--rt-priorities`` value; under SCHED_FIFO both sleeping as the
+  plant does and polling (the control that shows the kernel's starvation guard). The
+  bare loops and the graph run under the same load (``--hogs``, ``--fuzz``). A stall
+  pattern at a fixed period is named as such.
 
 The real-time figures count every sample of a trial: a sample the plant skipped (its
 tick came more than a period late, after a stall) is a sample without its command in
 time. The jitter is that of the periods between the samples published.
 
 Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
-[--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]``
+[--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]
+[--rt-priorities 20,0] [--rt-no-record] [--hogs 2] [--fuzz 1000]``; ``--repeat 0``
+skips the lockstep part.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -36,8 +42,11 @@ ROOT = Path(__file__).resolve().parents[1]
 RUNNER = ROOT / "scripts" / "run_experiment.py"
 
 
-#: The real-time floors of issue #3 (composed layout; printed for both).
-FLOORS = {"on_time": 0.99, "jitter_p99_ms": 0.5, "rmse_dev": 0.15}
+#: The real-time floors, per layout (issue #10: default flags, recording on).
+FLOORS = {
+    "composed": {"on_time": 0.995, "jitter_p99_ms": 0.3, "stall_ms": 20.0, "rmse_dev": 0.15},
+    "separate": {"on_time": 0.99, "jitter_p99_ms": 1e9, "stall_ms": 1e9, "rmse_dev": 0.15},
+}
 
 
 def longest(fig: dict) -> str:
@@ -47,13 +56,14 @@ def longest(fig: dict) -> str:
 
 
 def run(mode: str, out: Path, config: Path, duration: float, iterations: int,
-        layout: str = "composed", record: bool = False) -> dict:
+        layout: str = "composed", record: bool = False, extra: list[str] | None = None) -> dict:
     """One runner invocation; returns its summary.json (raises on failure)."""
     cmd = [sys.executable, str(RUNNER), "--mode", mode, "--config", str(config),
            "--duration", str(duration), "--iterations", str(iterations), "--out", str(out),
            "--processes", layout, "--quiet", "--no-report"]
     if not record:
         cmd.append("--no-record")
+    cmd += extra or []
     t0 = time.perf_counter()
     res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
     if res.returncode != 0:
@@ -82,31 +92,30 @@ def recorder_installed() -> bool:
     return (Path(sys.executable).parent / "bag_recorder_node").exists()
 
 
-def baseline(duration: float, priority: int = 20) -> dict:
-    """A bare 1 kHz loop under SCHED_FIFO ``priority`` for ``duration`` [s], in this process.
+def baseline(duration: float, priority: int = 20, wait: str = "sleep") -> dict:
+    """A bare 1 kHz loop for ``duration`` [s] in this process: what the machine allows.
 
-    It waits for each tick as the plant's spin loop does (sleeps until 0.5 ms before it,
-    then polls) and does nothing else; a tick more than a period late skips the ticks it
-    missed, and :class:`~ilc_ros.core.timing.TickStats` scores it as it scores the plant,
-    every tick counting as answered at once. What the machine allows any 1 kHz loop.
+    ``wait="sleep"`` sleeps in the kernel to each tick as the plant's spin loop does
+    (:func:`~ilc_ros.realtime.sleep_until`, then :class:`~ilc_ros.realtime.IdleGuard`);
+    ``wait="poll"`` never sleeps (the control that shows the kernel's starvation guard:
+    under SCHED_FIFO it loses about 50 ms a second while a normal task waits). A tick
+    more than a period late skips the ticks it missed, and
+    :class:`~ilc_ros.core.timing.TickStats` scores it as it scores the plant, every tick
+    counting as answered at once. ``priority`` 0 is normal scheduling.
     """
-    import os
-
     from ilc_ros.core.timing import TickStats
-    from ilc_ros.nodes._common import POLL_GUARD
+    from ilc_ros.realtime import IdleGuard, apply_priority, sleep_until
 
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-        sched = f"SCHED_FIFO {priority}"
-    except (OSError, AttributeError) as exc:
-        sched = f"normal scheduling ({exc})"
+    sched = apply_priority(priority, 2 * round(duration * 1e6) + 10_000_000)
     period_ns, n = 1_000_000, round(duration * 1e3)
-    period, stats = period_ns * 1e-9, TickStats(period_ns, n)
+    period, stats, idle = period_ns * 1e-9, TickStats(period_ns, n), IdleGuard()
     due, i = time.perf_counter() + period, -1
     while i < n - 1:
-        while (rem := due - time.perf_counter()) > 0:
-            if rem > POLL_GUARD:
-                time.sleep(rem - POLL_GUARD)
+        if wait == "sleep":
+            sleep_until(due)
+        else:
+            while time.perf_counter() < due:
+                pass
         now = time.perf_counter()
         if i >= 0:
             stats.tick(i * period_ns)
@@ -115,8 +124,54 @@ def baseline(duration: float, priority: int = 20) -> dict:
         stats.published(i * period_ns, now)
         stats.answer(i * period_ns, now)
         due += (missed + 1) * period
+        if wait == "sleep":
+            idle.check()
     stats.tick(i * period_ns)
-    return dict(stats.report(), sched=sched)
+    return dict(stats.report(), sched=sched.split(",")[0], wait=wait)
+
+
+def pattern(fig: dict) -> str:
+    """``; PERIODIC stalls every 1.00 s`` when a timing report names a stall period."""
+    p = fig.get("stall_period_s")
+    return (f"; PERIODIC stalls every {p:.2f} s (a kernel's throttling pattern, not noise)"
+            if p else "")
+
+
+def timing(fig: dict) -> str:
+    """One line of a timing report's figures."""
+    return (f"on time {100 * fig['on_time_fraction']:6.2f} %  jitter p99 "
+            f"{fig['jitter_p99_ms']:.3f} ms (max {fig['jitter_max_ms']:.2f})  skipped "
+            f"{fig['skipped_samples']} in {fig['stalls']} stalls{longest(fig)}{pattern(fig)}")
+
+
+def longest_ms(fig: dict) -> float:
+    """The longest stall of a timing report [ms] (1 kHz: one skipped sample is 1 ms)."""
+    stalls = fig.get("longest_stalls") or []
+    return float(stalls[0][1]) if stalls else 0.0
+
+
+class Load:
+    """CPU hogs (one per core, normal priority) and fuzzers while the real-time part runs."""
+
+    def __init__(self, hogs: int, fuzz_rate: float, domain: int | None) -> None:
+        self.procs: list[subprocess.Popen] = []
+        for _ in range(hogs):
+            self.procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
+        if fuzz_rate > 0 and domain is not None:
+            env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
+                       ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+                       PYTHONPATH=str(ROOT / "ilc_ros"))
+            for topic in ("states", "commands"):
+                self.procs.append(subprocess.Popen(
+                    [sys.executable, str(ROOT / "test" / "graph" / "fuzzer.py"), "--topics",
+                     topic, "--count", "100000000", "--rate", str(fuzz_rate), "--seconds",
+                     "100000", "--report", os.devnull], env=env,
+                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+
+    def stop(self) -> None:
+        for p in self.procs:
+            p.kill()
+            p.wait()
 
 
 def main() -> int:
@@ -132,9 +187,22 @@ def main() -> int:
                     help="lockstep runs per layout and recording setting (medians printed)")
     ap.add_argument("--baseline", action="store_true",
                     help="only the bare 1 kHz loop, one trial long (JSON on stdout)")
+    ap.add_argument("--wait", choices=("sleep", "poll"), default="sleep",
+                    help="--baseline: how the bare loop waits for its tick")
+    ap.add_argument("--rt-priority", type=int, default=20,
+                    help="--baseline: SCHED_FIFO priority (0: normal scheduling)")
+    ap.add_argument("--rt-priorities", default="20,0",
+                    help="real time: the --rt-priority values to compare, comma-separated")
+    ap.add_argument("--rt-no-record", action="store_true",
+                    help="real time without recording (default: recording on)")
+    ap.add_argument("--hogs", type=int, default=0,
+                    help="real time: CPU-bound normal processes beside the run (one per core: 2)")
+    ap.add_argument("--fuzz", type=float, default=0.0,
+                    help="real time: malformed messages/s on each of /joint_states and "
+                         "/effort_controller/commands")
     a = ap.parse_args()
     if a.baseline:
-        print(json.dumps(baseline(a.duration)))
+        print(json.dumps(baseline(a.duration, a.rt_priority, a.wait)))
         return 0
     d = a.duration
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
@@ -166,44 +234,78 @@ def main() -> int:
                   f"recording, {with_rec:.2f} with; recording costs "
                   f"{100 * (1 - with_rec / without):.1f} % of the lockstep RTF", flush=True)
     if not a.skip_realtime:
-        for _ in range(2):  # in a child: its scheduling must not leak into this process
-            res = subprocess.run([sys.executable, __file__, "--baseline", "--duration", str(d)],
-                                 capture_output=True, text=True, check=True)
-            b = json.loads(res.stdout)
-            print(f"bare 1 kHz loop ({b['sched']}, {d:g} s, by itself): on time "
-                  f"{100 * b['on_time_fraction']:6.2f} % ({b['skipped_samples']} ticks skipped"
-                  f" in {b['stalls']} stalls{longest(b)})  jitter p99 "
-                  f"{b['jitter_p99_ms']:.3f} ms (max {b['jitter_max_ms']:.2f})", flush=True)
-        lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
-        ref = [t["rmse"] for t in lock_doc["trials"]]
-        for layout in layouts:
-            doc = run("realtime", tmp / f"realtime-{layout}", a.config, d,
-                      a.realtime_iterations, layout)
-            learned = 0  # updates so far: an aborted trial repeats the memory it played
-            met = 0
-            for t in doc["trials"]:
-                figures = (f"realtime {layout:<9} trial {t['index']}: on time "
-                           f"{100 * t['on_time_fraction']:6.2f} %  jitter p99 "
-                           f"{t['jitter_p99_ms']:.3f} ms (max {t['jitter_max_ms']:.2f})  "
-                           f"latency p50 {t['latency_p50_ms']:.3f} p99 "
-                           f"{t['latency_p99_ms']:.3f} ms  skipped {t['skipped_samples']} "
-                           f"in {t['stalls']} stalls{longest(t)}")
-                if t["status"] == "aborted":
-                    print(f"{figures}  ABORTED after {t.get('samples')} samples: "
-                          f"{t.get('abort_reason')}", flush=True)
-                    continue
-                dev = max(abs(x - y) / y for x, y in zip(t["rmse"], ref[learned], strict=True))
-                learned += 1
-                met += (t["on_time_fraction"] >= FLOORS["on_time"]
-                        and t["jitter_p99_ms"] <= FLOORS["jitter_p99_ms"]
-                        and dev <= FLOORS["rmse_dev"])
-                print(f"{figures}  RMSE vs lockstep trial {learned - 1} max {100 * dev:.1f} %",
-                      flush=True)
-            print(f"realtime {layout:<9} {met} of {len(doc['trials'])} trials meet every floor "
-                  f"(on time >= {100 * FLOORS['on_time']:g} %, jitter p99 <= "
-                  f"{FLOORS['jitter_p99_ms']:g} ms, RMSE within "
-                  f"{100 * FLOORS['rmse_dev']:g} % of lockstep)", flush=True)
+        realtime_part(a, tmp, layouts)
     return 0
+
+
+def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
+    """Bare loops and the graph in real time, under the same load, for each priority."""
+    from ilc_ros.graph import private_domain
+    from ilc_ros.realtime import MachineLimits
+
+    d = a.duration
+    limits = MachineLimits.read()
+    print(f"machine: {limits.guard()}; RLIMIT_RTTIME "
+          f"{limits.rttime_us if limits.rttime_us is not None else 'unlimited'}; SCHED_FIFO "
+          f"{'permitted' if limits.fifo_permitted else 'refused: ' + limits.fifo_error}; "
+          f"{limits.cpus} CPUs; load: {a.hogs} CPU hogs, {a.fuzz:g} malformed msgs/s per "
+          "topic", flush=True)
+    lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
+    ref = [t["rmse"] for t in lock_doc["trials"]]
+    prios = [int(x) for x in a.rt_priorities.split(",") if x.strip()]
+    with private_domain(None) as domain:
+        load = Load(a.hogs, a.fuzz, domain)
+        try:
+            bare: dict[tuple[int, str], dict] = {}
+            for prio in prios:
+                for wait in ("sleep", "poll") if prio > 0 else ("sleep",):
+                    # in a child: its scheduling must not leak into this process
+                    res = subprocess.run(
+                        [sys.executable, __file__, "--baseline", "--duration", str(d),
+                         "--rt-priority", str(prio), "--wait", wait],
+                        capture_output=True, text=True, check=True)
+                    b = bare[(prio, wait)] = json.loads(res.stdout)
+                    print(f"bare 1 kHz loop {b['sched']:<17} {wait:<5} {d:g} s: {timing(b)}",
+                          flush=True)
+            for prio in prios:
+                for layout in layouts:
+                    realtime_layout(a, tmp, layout, prio, domain, ref,
+                                    bare[(prio, "sleep")])
+        finally:
+            load.stop()
+
+
+def realtime_layout(a: argparse.Namespace, tmp: Path, layout: str, prio: int, domain: int,
+                    ref: list, bare: dict) -> None:
+    """One real-time run of ``layout`` under SCHED_FIFO ``prio``; prints every trial."""
+    d = a.duration
+    floor = FLOORS[layout]
+    out = tmp / f"realtime-{layout}-p{prio}"
+    doc = run("realtime", out, a.config, d, a.realtime_iterations, layout,
+              not a.rt_no_record, ["--rt-priority", str(prio), "--domain-id", str(domain)])
+    learned = 0  # updates so far: an aborted trial repeats the memory it played
+    met = 0
+    name = f"realtime {layout:<9} rt-priority {prio:<2}"
+    for t in doc["trials"]:
+        figures = (f"{name} trial {t['index']}: {timing(t)}  latency p50 "
+                   f"{t['latency_p50_ms']:.3f} p99 {t['latency_p99_ms']:.3f} ms")
+        if t["status"] == "aborted":
+            print(f"{figures}  ABORTED after {t.get('samples')} samples: "
+                  f"{t.get('abort_reason')}", flush=True)
+            continue
+        dev = max(abs(x - y) / y for x, y in zip(t["rmse"], ref[learned], strict=True))
+        learned += 1
+        # A stall over 20 ms counts against the graph unless the bare loop had one too.
+        stall_ok = longest_ms(t) <= floor["stall_ms"] or longest_ms(bare) > floor["stall_ms"]
+        met += (t["on_time_fraction"] >= floor["on_time"]
+                and t["jitter_p99_ms"] <= floor["jitter_p99_ms"]
+                and dev <= floor["rmse_dev"] and stall_ok)
+        print(f"{figures}  RMSE vs lockstep trial {learned - 1} max {100 * dev:.1f} %",
+              flush=True)
+    print(f"{name} {met} of {len(doc['trials'])} trials meet every floor (on time >= "
+          f"{100 * floor['on_time']:g} %, jitter p99 <= {floor['jitter_p99_ms']:g} ms, no "
+          f"stall over {floor['stall_ms']:g} ms the bare loop did not have, RMSE within "
+          f"{100 * floor['rmse_dev']:g} % of lockstep)", flush=True)
 
 
 if __name__ == "__main__":

@@ -235,7 +235,10 @@ def _print_progress(out: Path, shown: int, quiet: bool) -> int:
             extra = ""
             if "on_time_fraction" in t:
                 extra = (f"  on-time {100 * t['on_time_fraction']:.2f} %  jitter p99 "
-                         f"{t['jitter_p99_ms']:.3f} ms")
+                         f"{t['jitter_p99_ms']:.3f} ms  skipped {t['skipped_samples']}")
+                if t.get("stall_period_s"):
+                    extra += (f"  PERIODIC stalls every {t['stall_period_s']:.2f} s (a "
+                              "kernel's throttling, not noise)")
             print(progress_line(t["index"], n, t["rmse"], t.get("wall_s", 0.0), t["status"])
                   + extra, flush=True)
     return len(trials)
@@ -260,14 +263,21 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
     ros_args = ["--ros-args", "--params-file", str(params)]
     with private_domain(args.domain_id) as domain:
         env = _env(domain, args.discovery_range)
-        if mode == "realtime" and getattr(args, "rt_priority", 0) > 0:
-            env["ILC_RT_PRIORITY"] = str(args.rt_priority)
+        rt_env = dict(env)
+        if mode == "realtime":
+            prio = int(getattr(args, "rt_priority", 0))
+            _report_limits(prio)
+            if prio > 0:
+                rt_env["ILC_RT_PRIORITY"] = str(prio)
         print(f"graph: ROS_DOMAIN_ID={domain}, discovery {args.discovery_range}, "
               f"{args.processes} processes, logs in {logs}", flush=True)
         procs: list[_Proc] = []
         names = [n for n in NODES if not (mode == "hardware" and n == "sim_plant_node")]
         try:
             if record and args.processes != "composed":
+                # Normal scheduling: the recorder is off the critical path (its queues are
+                # 2 s deep), and its zstd chunks would hold a core for milliseconds under
+                # SCHED_FIFO (separate layout: 97.9-98.7 % on time with it, 99.8 % without).
                 procs.append(_Proc("bag_recorder_node", [*_exe("bag_recorder_node"),
                                                          *ros_args], env,
                                    logs / "bag_recorder_node.log"))
@@ -275,10 +285,10 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
                 cmd = [sys.executable, "-m", "ilc_ros.composed",
                        *(["--hardware"] if mode == "hardware" else []),
                        *(["--record"] if record else []), *ros_args]
-                procs.append(_Proc("composed", cmd, env, logs / "composed.log"))
+                procs.append(_Proc("composed", cmd, rt_env, logs / "composed.log"))
             else:
                 for n in names:
-                    procs.append(_Proc(n, [*_exe(n), *ros_args], env, logs / f"{n}.log"))
+                    procs.append(_Proc(n, [*_exe(n), *ros_args], rt_env, logs / f"{n}.log"))
             return _watch(procs, out, args.quiet)
         except KeyboardInterrupt:
             print("interrupted: stopping every node", file=sys.stderr)
@@ -289,6 +299,21 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
             cleanup_shm(started)
             if record:
                 finalize_bags(out)
+
+
+def _report_limits(priority: int) -> None:
+    """Print what this machine allows the real-time run, and warn where it cannot help."""
+    from ilc_ros.realtime import MachineLimits
+
+    lim = MachineLimits.read(priority)
+    rttime = f"{lim.rttime_us / 1e6:g} s" if lim.rttime_us is not None else "unlimited"
+    sched = (f"SCHED_FIFO {priority}, each node sleeping to its deadlines"
+             if priority > 0 and lim.fifo_permitted else "normal scheduling")
+    print(f"real time: {sched}; {lim.guard()}; sched_rt_runtime_us {lim.rt_runtime_us} of "
+          f"{lim.rt_period_us}; RLIMIT_RTTIME here {rttime} (nodes: 5 s); {lim.cpus} CPUs",
+          flush=True)
+    for w in lim.warnings(priority):
+        print(f"warning: {w}", file=sys.stderr, flush=True)
 
 
 def finalize_bags(out: Path) -> dict[str, str]:

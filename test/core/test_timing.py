@@ -10,7 +10,7 @@ import pytest
 from ilc_ros.core.errors import IlcValueError
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.plant import Plant
-from ilc_ros.core.timing import HoldStepper, TickStats
+from ilc_ros.core.timing import HoldStepper, TickStats, stall_period
 
 P_NS = 1_000_000  # 1 kHz
 
@@ -201,3 +201,35 @@ def test_the_last_sample_ends_the_trial_without_another_period() -> None:
 def test_a_trial_needs_two_samples() -> None:
     with pytest.raises(IlcValueError, match="at least 2 samples"):
         HoldStepper(_Tally(), 0, P_NS, 1)
+
+
+def test_stalls_at_a_fixed_period_are_a_pattern() -> None:
+    # the kernel's starvation guard: 50 ms once a second, at a fixed phase
+    starts = 0.37 + np.arange(8) * 1.0
+    assert stall_period(starts) == pytest.approx(1.0)
+    # one period missing (a stall the loop happened to absorb) keeps the pattern
+    assert stall_period(np.delete(starts, 3)) == pytest.approx(1.0)
+    # shuffled input is the same pattern
+    assert stall_period(starts[::-1]) == pytest.approx(1.0)
+
+
+def test_scattered_stalls_and_too_few_are_no_pattern() -> None:
+    rng = np.random.default_rng(3)
+    assert stall_period(np.sort(rng.uniform(0, 20, 12))) is None
+    assert stall_period(np.array([0.5, 1.5])) is None
+    assert stall_period(np.array([0.50, 0.51, 0.52, 0.53])) is None  # a burst, not a period
+
+
+def test_the_report_names_the_period_of_long_stalls_only() -> None:
+    period_ns, n = 1_000_000, 10_000
+    st = TickStats(period_ns, n)
+    for k in range(6):  # 50-sample skips every 1000 samples: periodic
+        st.skipped(200 + 1000 * k + 50, 50)
+    st.skipped(777, 1)  # a 1 ms skip is noise, not part of any pattern
+    for i in range(3):
+        st.published(i * period_ns, i * 1e-3)
+    assert st.report()["stall_period_s"] == pytest.approx(1.0)
+    quiet = TickStats(period_ns, n)
+    for i in range(3):
+        quiet.published(i * period_ns, i * 1e-3)
+    assert quiet.report()["stall_period_s"] is None

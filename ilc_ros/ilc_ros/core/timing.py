@@ -16,7 +16,43 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcValueError
 
-__all__ = ["HoldStepper", "SteppedPlant", "TickStats"]
+__all__ = ["HoldStepper", "SteppedPlant", "TickStats", "stall_period"]
+
+#: Stalls shorter than this [s] are noise for :func:`stall_period`.
+PATTERN_MIN_STALL = 0.01
+
+
+def stall_period(starts: FloatArray, tolerance: float = 0.05) -> float | None:
+    """The period [s] at which stalls recur, if they do; else None.
+
+    Stalls that start at multiples of one period (three at least, the period over
+    0.1 s) are a machine's or a kernel's pattern, not noise: Linux's starvation guard
+    takes 50 ms of every 1 s from a SCHED_FIFO thread that does not sleep.
+
+    Parameters
+    ----------
+    starts : (m,) ndarray [s]
+        Start times of the stalls, any order.
+    tolerance : float
+        How far each gap may be from a whole number of periods, as a fraction of one.
+
+    Returns
+    -------
+    float or None
+        The period [s], fitted over all stalls.
+    """
+    t = np.sort(np.asarray(starts, dtype=np.float64))
+    if t.size < 3:
+        return None
+    gaps = np.diff(t)
+    base = float(np.min(gaps[gaps > 0.1])) if np.any(gaps > 0.1) else 0.0
+    if base <= 0.1:
+        return None
+    cycles = np.round(gaps / base)
+    if np.any(cycles < 1) or np.any(np.abs(gaps / base - cycles) > tolerance):
+        return None
+    return float((t[-1] - t[0]) / cycles.sum())
+
 
 
 class TickStats:
@@ -118,7 +154,9 @@ class TickStats:
             ``latency_p50_ms``/``latency_p99_ms`` (publish to command arrival [ms], -1 if
             none arrived), ``answered_fraction`` (samples with a command at all, of every
             sample published or skipped), ``skipped_samples``, ``stalls`` and
-            ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``).
+            ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``),
+            ``stall_period_s`` (stalls of 10 ms or more recurring at a fixed period, see
+            :func:`stall_period`; None if they do not).
         """
         sent = ~np.isnan(self.pub_wall)
         if np.count_nonzero(sent) < 3:
@@ -134,7 +172,14 @@ class TickStats:
                 "answered_fraction": lat.size / (np.count_nonzero(sent) + skipped),
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
-                                   sorted(self.skips, key=lambda x: -x[1])[:10]]}
+                                   sorted(self.skips, key=lambda x: -x[1])[:10]],
+                "stall_period_s": self.stall_period()}
+
+    def stall_period(self) -> float | None:
+        """:func:`stall_period` of this trial's stalls of :data:`PATTERN_MIN_STALL` or more."""
+        starts = [(reached - missed) * self.period for reached, missed in self.skips
+                  if missed * self.period >= PATTERN_MIN_STALL]
+        return stall_period(np.asarray(starts))
 
 
 class SteppedPlant(Protocol):

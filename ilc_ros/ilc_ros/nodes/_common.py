@@ -8,7 +8,6 @@ same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
 from __future__ import annotations
 
 import os
-import resource
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -30,6 +29,7 @@ from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.config import SCHEMA, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.model import RobotModel
+from ilc_ros.realtime import MIN_IDLE, IdleGuard, apply_priority, sleep_until
 
 __all__ = [
     "STATE_QOS", "LATCHED_QOS", "EVENT_QOS", "MODES", "IlcNode", "spin_nodes", "node_main",
@@ -37,11 +37,11 @@ __all__ = [
 
 MODES = ("lockstep", "realtime", "hardware")
 
-#: Paced loops (the real-time plant) sharing a process with other nodes stop sleeping
-#: this long [s] before a deadline and poll for events instead (see spin_nodes).
-POLL_GUARD = 5e-4
-#: The last stretch [s] before a deadline is busy-waited, not polled.
-BUSY_WAIT = 5e-5
+#: A paced loop (the real-time plant) leaves the executor's wait this long [s] before its
+#: deadline and sleeps in the kernel to the deadline itself: the executor's timed wait
+#: wakes 80 µs late (p50) and up to 0.3 ms (p99) here under SCHED_FIFO, clock_nanosleep
+#: 40-50 µs (see spin_nodes).
+WAKE_GUARD = 3e-4
 
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
 #: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS). A reliable
@@ -158,11 +158,16 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     """Spin ``nodes`` on one EventsExecutor until every node has finished.
 
     ``EventsExecutor.spin()`` is broken in this rclpy wheel (it busy-loops and dispatches
-    nothing). Without paced nodes this loop calls ``spin_until_future_complete`` on a
-    future that never completes, in 0.1 s slices; with one (the real-time plant) it does
-    the same up to :data:`POLL_GUARD` before the next deadline, then polls with
-    ``spin_once(0)`` and busy-waits the last 50 µs, which is how the plant keeps a 1 kHz
-    period.
+    nothing), so this loop calls ``spin_until_future_complete`` on a future that never
+    completes, in slices of at most 0.1 s: every event is dispatched inside the C++ loop,
+    which blocks in the kernel while there is none. With a paced node (the real-time
+    plant) the slice ends :data:`WAKE_GUARD` before its next deadline; the loop then
+    sleeps in the kernel until the deadline itself (:func:`~ilc_ros.realtime.sleep_until`),
+    dispatches what arrived meanwhile, and runs the node's paced action. It never polls
+    or busy-waits: under SCHED_FIFO a loop that does not sleep loses 50 ms of every
+    second to the kernel's starvation guard, and ``RLIMIT_RTTIME`` kills it after a few
+    seconds (:mod:`ilc_ros.realtime`). :class:`~ilc_ros.realtime.IdleGuard` makes the
+    thread block once per period even when it is late.
 
     Returns
     -------
@@ -172,10 +177,7 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     ex = EventsExecutor()
     for n in nodes:
         ex.add_node(n)
-    # Polling pays where the whole graph shares this thread (composed); a lone plant
-    # process polling half of each period starved the others on 2 cores (separate
-    # layout: 35 % of commands in time against 50-90 % without).
-    guard = POLL_GUARD if len(nodes) > 1 else BUSY_WAIT
+    idle = IdleGuard()
     try:
         while rclpy.ok() and any(n.exit_code is None for n in nodes):
             deadlines = [(d, n) for n in nodes if (d := n.next_deadline()) is not None]
@@ -187,23 +189,23 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
-            if rem > guard:
-                # Every event until the guard, dispatched inside the C++ loop (spin_once
-                # per callback cost a Python round trip each, ~10 a sample: 86-94 % of
-                # commands in time against 98-99.8 %).
-                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - guard, 0.05))
-            elif rem > BUSY_WAIT:
-                # The guard: poll without sleeping. A wake-up from a sleep overshoots by
-                # 0.1-0.3 ms here (p99 period jitter 0.4-0.9 ms; 0.15-0.3 ms polling).
-                ex.spin_once(timeout_sec=0.0)
-            else:
-                while time.perf_counter() < due:
-                    pass
-                node.on_deadline()
+            if rem > WAKE_GUARD:
+                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - WAKE_GUARD, 0.05))
+                continue
+            sleep_until(due)
+            # What came in during the last stretch (a command for the sample about to be
+            # integrated): dispatched now, without waiting; a zero timeout never blocks.
+            ex.spin_until_future_complete(Future(), timeout_sec=0.0)
+            node.on_deadline()
+            idle.check()
     finally:
         for n in nodes:
             ex.remove_node(n)
         ex.shutdown()
+    if idle.forced:
+        rclpy.logging.get_logger("ilc_ros").info(
+            f"real time: {idle.forced} periods ended without the loop blocking; it slept "
+            f"{MIN_IDLE * 1e6:.0f} µs after each")
     return max((n.exit_code or 0) for n in nodes)
 
 
@@ -216,21 +218,10 @@ def realtime_priority() -> str:
 
     Called before ``rclpy.init`` so the middleware's threads inherit the policy. Returns
     what happened, for the log; a refusal (no CAP_SYS_NICE) leaves normal scheduling.
+    ``RLIMIT_RTTIME`` turns a hung real-time node into SIGXCPU, which the runner names;
+    a healthy node blocks every period (:func:`spin_nodes`).
     """
-    prio = int(os.environ.get("ILC_RT_PRIORITY", "0") or 0)
-    if prio <= 0:
-        return "normal scheduling"
-    try:
-        # A SCHED_FIFO thread that never blocks starves every normal process on the
-        # machine, the runner too (seen here: two nodes spinning at 100 % on 2 cores with a
-        # normal-priority DDS peer, a hang until killed by hand). The kernel turns that
-        # into SIGXCPU after RT_CPU_LIMIT s of CPU without blocking, so the runner names
-        # the node instead; a healthy node blocks every period.
-        resource.setrlimit(resource.RLIMIT_RTTIME, (RT_CPU_LIMIT_US, 2 * RT_CPU_LIMIT_US))
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
-    except (OSError, AttributeError, ValueError) as exc:
-        return f"SCHED_FIFO {prio} refused ({exc}); normal scheduling"
-    return f"SCHED_FIFO priority {prio}, killed after {RT_CPU_LIMIT_US / 1e6:g} s without blocking"
+    return apply_priority(int(os.environ.get("ILC_RT_PRIORITY", "0") or 0), RT_CPU_LIMIT_US)
 
 
 def node_main(factory: Callable[[], IlcNode], args: list[str] | None = None) -> int:

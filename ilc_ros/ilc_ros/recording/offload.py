@@ -21,6 +21,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
+from ilc_ros.realtime import drop_priority
 from ilc_ros.recording.writer import BagError, TrialBagWriter
 
 __all__ = ["BagWriterProcess", "OffloadedBag"]
@@ -156,6 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     # A Ctrl-C reaches the whole process group; the recorder decides when a bag ends
     # (and end-of-file says it died), so the writer must not die half-way on its own.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # Normal scheduling, whatever the recorder runs under: compressing a chunk holds a
+    # core for milliseconds, which under SCHED_FIFO the real-time graph would wait out.
+    drop_priority()
     inp = Connection(int(args[0]), writable=False)
     out = Connection(int(args[1]), readable=False)
     _serve(inp, out)

@@ -1,0 +1,230 @@
+"""The operating system's side of real time: sleeping to a deadline, and the machine's limits.
+
+No ROS here: the spin loop (:func:`ilc_ros.nodes._common.spin_nodes`), the runner and
+the bench's bare loop call these.
+
+Why it matters. Linux keeps normal tasks from starving under real-time ones: since 6.12
+the fair deadline server gives waiting normal tasks 50 ms of every 1 s on each CPU,
+taken from a SCHED_FIFO thread that does not sleep (before 6.12, RT throttling did the
+same through ``kernel.sched_rt_runtime_us``). A real-time loop that polls, or that never
+gets through its work, therefore stalls for about 50 ms once a second, at a fixed phase;
+and ``RLIMIT_RTTIME`` kills (SIGXCPU) a SCHED_FIFO thread that runs that long without
+blocking. A loop that sleeps in the kernel until each deadline, and is idle for part of
+every period, meets neither.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import os
+import platform
+import resource
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+__all__ = ["MIN_IDLE", "IdleGuard", "MachineLimits", "apply_priority", "drop_priority",
+           "sleep_until"]
+
+#: A SCHED_FIFO thread that did not block since its last deadline sleeps this long [s]
+#: after it, so that it never runs a whole second without blocking (RLIMIT_RTTIME) and
+#: normal tasks always get some of every period (the starvation guard never fires).
+MIN_IDLE = 1e-4
+
+_CLOCK_MONOTONIC = 1  # <linux/time.h>
+_TIMER_ABSTIME = 1
+
+
+class _Timespec(ctypes.Structure):
+    _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
+
+
+def _load_nanosleep() -> ctypes._CFuncPtr | None:  # type: ignore[name-defined]
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.clock_nanosleep
+    except (OSError, AttributeError):
+        return None
+    fn.argtypes = [ctypes.c_int, ctypes.c_int, ctypes.POINTER(_Timespec),
+                   ctypes.POINTER(_Timespec)]
+    fn.restype = ctypes.c_int
+    return fn
+
+
+_NANOSLEEP = _load_nanosleep()
+
+
+def sleep_until(deadline: float) -> None:
+    """Sleep in the kernel until ``deadline`` (a :func:`time.perf_counter` time [s]).
+
+    ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)``: an absolute deadline, so the time
+    spent computing how long to sleep is not added to the sleep (``perf_counter`` is
+    ``CLOCK_MONOTONIC`` on Linux). Returns at once when the deadline has passed. Measured
+    here under SCHED_FIFO: woken 40-50 µs after the deadline (p50), against 80 µs for the
+    executor's own timed wait.
+    """
+    if _NANOSLEEP is None:  # not Linux: a relative sleep
+        rem = deadline - time.perf_counter()
+        if rem > 0:
+            time.sleep(rem)
+        return
+    sec = int(deadline)
+    ts = _Timespec(sec, int((deadline - sec) * 1e9))
+    while _NANOSLEEP(_CLOCK_MONOTONIC, _TIMER_ABSTIME, ctypes.byref(ts), None) == 4:
+        pass  # EINTR (a signal): the deadline is absolute, so simply sleep on
+
+
+class IdleGuard:
+    """Makes sure a real-time thread blocks at least once per period.
+
+    :meth:`check` after each deadline's work: if the thread made no voluntary context
+    switch since the last check (it was late, or the executor always had work), it sleeps
+    :data:`MIN_IDLE`. One ``getrusage`` per period (about 1 µs).
+    """
+
+    def __init__(self, min_idle: float = MIN_IDLE) -> None:
+        self.min_idle = min_idle
+        self.forced = 0  # how often it had to sleep
+        self._switches = self._count()
+
+    @staticmethod
+    def _count() -> int:
+        return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
+
+    def check(self) -> None:
+        """Sleep :attr:`min_idle` unless the thread blocked since the last call."""
+        now = self._count()
+        if now == self._switches:
+            self.forced += 1
+            time.sleep(self.min_idle)
+            now = self._count()
+        self._switches = now
+
+
+def apply_priority(priority: int, cpu_limit_us: int) -> str:
+    """Put this process under SCHED_FIFO ``priority`` (> 0); returns what happened.
+
+    ``RLIMIT_RTTIME`` is set to ``cpu_limit_us`` (hard limit twice that), the guard
+    against a hung real-time process; a healthy one blocks every period. A refusal (no
+    CAP_SYS_NICE, no RLIMIT_RTPRIO) leaves normal scheduling and says so.
+    """
+    if priority <= 0:
+        return "normal scheduling"
+    try:
+        resource.setrlimit(resource.RLIMIT_RTTIME, (cpu_limit_us, 2 * cpu_limit_us))
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (OSError, AttributeError, ValueError) as exc:
+        return f"SCHED_FIFO {priority} refused ({exc}); normal scheduling"
+    return (f"SCHED_FIFO priority {priority}, sleeping to each deadline, killed after "
+            f"{cpu_limit_us / 1e6:g} s without blocking")
+
+
+def drop_priority() -> None:
+    """Normal scheduling for this process (a helper process of a real-time node)."""
+    try:
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
+
+
+def _read_int(path: str) -> int | None:
+    try:
+        return int(Path(path).read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _kernel_version(release: str) -> tuple[int, int]:
+    parts = release.split(".")
+    try:
+        return int(parts[0]), int("".join(c for c in parts[1] if c.isdigit()) or 0)
+    except (IndexError, ValueError):
+        return 0, 0
+
+
+@dataclass
+class MachineLimits:
+    """What this machine allows a real-time run, read at start-up.
+
+    Attributes
+    ----------
+    kernel : str
+        ``uname -r``.
+    fair_server : bool
+        Linux >= 6.12: the fair deadline server guards normal tasks (50 ms of every 1 s
+        per CPU); before, RT throttling through ``sched_rt_runtime_us``.
+    rt_runtime_us, rt_period_us : int or None
+        ``kernel.sched_rt_runtime_us`` / ``sched_rt_period_us`` (-1 runtime: unlimited).
+    rttime_us : int or None
+        This process's soft ``RLIMIT_RTTIME`` [µs] (None: unlimited).
+    fifo_permitted : bool
+        Whether this process may switch to SCHED_FIFO (tried, then undone).
+    fifo_error : str
+        Why not, if it may not.
+    cpus : int
+        CPUs this process may run on.
+    """
+
+    kernel: str
+    fair_server: bool
+    rt_runtime_us: int | None
+    rt_period_us: int | None
+    rttime_us: int | None
+    fifo_permitted: bool
+    fifo_error: str = ""
+    cpus: int = 1
+    notes: list[str] = field(default_factory=list)
+
+    @classmethod
+    def read(cls, priority: int = 1) -> MachineLimits:
+        """Read the limits; tries SCHED_FIFO ``priority`` on this process and undoes it."""
+        release = platform.release()
+        soft = resource.getrlimit(resource.RLIMIT_RTTIME)[0]
+        permitted, why = False, ""
+        try:
+            before = os.sched_getscheduler(0), os.sched_getparam(0)
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(max(priority, 1)))
+            os.sched_setscheduler(0, before[0], before[1])
+            permitted = True
+        except (OSError, AttributeError) as exc:
+            why = str(exc)
+        return cls(kernel=release, fair_server=_kernel_version(release) >= (6, 12),
+                   rt_runtime_us=_read_int("/proc/sys/kernel/sched_rt_runtime_us"),
+                   rt_period_us=_read_int("/proc/sys/kernel/sched_rt_period_us"),
+                   rttime_us=None if soft == resource.RLIM_INFINITY else soft,
+                   fifo_permitted=permitted, fifo_error=why,
+                   cpus=len(os.sched_getaffinity(0)))
+
+    def guard(self) -> str:
+        """The kernel's starvation guard, in words."""
+        if self.fair_server:
+            return (f"Linux {self.kernel}: the fair deadline server gives waiting normal "
+                    "tasks 50 ms of every 1 s per CPU")
+        if self.rt_runtime_us is None or self.rt_runtime_us < 0:
+            return f"Linux {self.kernel}: RT throttling off (sched_rt_runtime_us -1)"
+        return (f"Linux {self.kernel}: RT throttling, {self.rt_runtime_us} of every "
+                f"{self.rt_period_us} µs to real-time tasks")
+
+    def warnings(self, priority: int) -> list[str]:
+        """What the run should know of these limits under SCHED_FIFO ``priority``."""
+        out: list[str] = []
+        if priority <= 0:
+            return out
+        if not self.fifo_permitted:
+            out.append(f"--rt-priority {priority} cannot be applied ({self.fifo_error}): "
+                       "the nodes run under normal scheduling (grant CAP_SYS_NICE or an "
+                       "RLIMIT_RTPRIO, or pass --rt-priority 0 to silence this)")
+        if self.cpus < 2:
+            out.append(f"only {self.cpus} CPU: SCHED_FIFO nodes share it with every "
+                       "normal task, so the starvation guard will take its share")
+        return out
+
+    def summary(self, priority: int) -> dict[str, object]:
+        """The limits as plain data, for summary.json."""
+        return {"kernel": self.kernel, "fair_server": self.fair_server,
+                "sched_rt_runtime_us": self.rt_runtime_us,
+                "sched_rt_period_us": self.rt_period_us, "rlimit_rttime_us": self.rttime_us,
+                "fifo_permitted": self.fifo_permitted, "cpus": self.cpus,
+                "rt_priority": priority if self.fifo_permitted else 0}

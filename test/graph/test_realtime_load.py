@@ -1,0 +1,50 @@
+"""System tier: real time with the default flags beside CPU-bound processes.
+
+A SCHED_FIFO node that never blocks is killed by RLIMIT_RTTIME (SIGXCPU) and loses 50 ms
+of every second to the kernel's starvation guard while normal tasks wait. Beside one
+CPU hog per core, a run with the default ``--rt-priority`` must complete, exit 0, and
+say how late it was.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from conftest import ROOT, run_runner
+
+pytestmark = [pytest.mark.graph, pytest.mark.slow]
+
+PAPER = str(ROOT / "config" / "paper.yaml")
+
+
+@pytest.mark.parametrize("layout", ["composed", "separate"])
+def test_realtime_beside_a_hog_per_core_completes(tmp_path: Path, ros_graph: dict[str, str],
+                                                  layout: str) -> None:
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+            for _ in range(os.cpu_count() or 2)]
+    out = tmp_path / "run"
+    try:
+        # 6 s trials: longer than RLIMIT_RTTIME's 5 s, so a node that never blocked
+        # would be killed in the first trial.
+        res = run_runner(["--mode", "realtime", "--processes", layout, "--config", PAPER,
+                          "--iterations", "1", "--duration", "6", "--out", str(out),
+                          "--domain-id", ros_graph["ROS_DOMAIN_ID"]], env=ros_graph)
+    finally:
+        for h in hogs:
+            h.kill()
+            h.wait()
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "SIGXCPU" not in res.stdout + res.stderr
+    assert "real time: SCHED_FIFO 20" in res.stdout or "cannot be applied" in res.stderr
+    trials = json.loads((out / "summary.json").read_text())["trials"]
+    assert [t["status"] for t in trials] == ["learning", "learning"], trials
+    for t in trials:
+        # lateness is an output: every sample is accounted for, on time or skipped
+        assert 0.0 < t["on_time_fraction"] <= 1.0
+        assert t["skipped_samples"] >= 0 and "stall_period_s" in t
+        assert t["samples"] == 6000
