@@ -25,34 +25,34 @@ PATTERN_MIN_STALL = 0.01
 def stall_period(starts: FloatArray, tolerance: float = 0.05) -> float | None:
     """The period [s] at which stalls recur, if they do; else None.
 
-    Stalls that start at multiples of one period (three at least, the period over
-    0.1 s) are a machine's or a kernel's pattern, not noise: Linux's starvation guard
-    takes 50 ms of every 1 s from a SCHED_FIFO thread that does not sleep.
+    Stalls that start at whole multiples of one period (over 0.1 s; four stalls at least,
+    four in five gaps fitting) are a machine's or a kernel's pattern, not noise: Linux's
+    starvation guard takes 50 ms of every 1 s from a SCHED_FIFO thread that does not
+    sleep. Stalls less than 0.1 s apart count as one.
 
     Parameters
     ----------
     starts : (m,) ndarray [s]
         Start times of the stalls, any order.
     tolerance : float
-        How far each gap may be from a whole number of periods, as a fraction of one.
+        How far a gap may be from a whole number of periods, as a fraction of one.
 
     Returns
     -------
     float or None
-        The period [s], fitted over all stalls.
+        The period [s], fitted over the gaps that fit.
     """
     t = np.sort(np.asarray(starts, dtype=np.float64))
-    if t.size < 3:
-        return None
     gaps = np.diff(t)
-    base = float(np.min(gaps[gaps > 0.1])) if np.any(gaps > 0.1) else 0.0
-    if base <= 0.1:
+    gaps = gaps[gaps > 0.1]
+    if gaps.size < 3:
         return None
-    cycles = np.round(gaps / base)
-    if np.any(cycles < 1) or np.any(np.abs(gaps / base - cycles) > tolerance):
+    base = float(np.median(gaps))
+    cycles = np.maximum(np.round(gaps / base), 1.0)
+    fits = np.abs(gaps / base - cycles) <= tolerance
+    if np.count_nonzero(fits) < 0.8 * gaps.size:
         return None
-    return float((t[-1] - t[0]) / cycles.sum())
-
+    return float(gaps[fits].sum() / cycles[fits].sum())
 
 
 class TickStats:
