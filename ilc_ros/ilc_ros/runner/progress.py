@@ -42,7 +42,10 @@ class TrialPrinter:
                 extra = ""
                 if "on_time_fraction" in t:
                     extra = (f"  on-time {100 * t['on_time_fraction']:.2f} %  jitter p99 "
-                             f"{t['jitter_p99_ms']:.3f} ms")
+                             f"{t['jitter_p99_ms']:.3f} ms  skipped {t['skipped_samples']}")
+                    if t.get("stall_period_s"):
+                        extra += (f"  PERIODIC stalls every {t['stall_period_s']:.2f} s (a "
+                                  "kernel's throttling, not noise)")
                 print(progress_line(t["index"], n, t["rmse"], t.get("wall_s", 0.0),
                                     t["status"]) + extra, flush=True)
         self.shown = len(trials)
