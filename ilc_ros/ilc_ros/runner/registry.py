@@ -23,7 +23,12 @@ class NodeSpec(NamedTuple):
 
     ``modes`` are the graph modes it runs in; ``record_only`` nodes run only when the
     run records. ``composed`` is its place in the one-process container: a sample
-    reaches the subscriptions of earlier nodes first.
+    reaches the subscriptions of earlier nodes first. ``realtime`` nodes run under
+    ``--rt-priority`` in real time; the recorder does not: it is off the critical path
+    (its queues are 2 s deep), and its zstd chunks would hold a core for milliseconds
+    under SCHED_FIFO. (All real-time nodes share one priority: raising the critical path
+    (plant, PD, mixer) by one had the mixer wait for the feedforward nodes it preempted,
+    53 % of samples on time against 80-90 %, measured on a loaded 2-core machine.)
     """
 
     executable: str
@@ -32,13 +37,14 @@ class NodeSpec(NamedTuple):
     modes: tuple[str, ...]
     composed: int
     record_only: bool = False
+    realtime: bool = True
 
 
 #: In the separate layout's start order: the recorder first (it must hear trial 0's
 #: first message), the manager last (it starts the first trial once the others answer).
 NODES: tuple[NodeSpec, ...] = (
     NodeSpec("bag_recorder_node", "ilc_ros.nodes.bag_recorder_node", "BagRecorderNode",
-             GRAPH_MODES, 5, record_only=True),
+             GRAPH_MODES, 5, record_only=True, realtime=False),
     NodeSpec("id_controller_node", "ilc_ros.nodes.id_controller_node", "IdControllerNode",
              GRAPH_MODES, 2),
     NodeSpec("pd_controller_node", "ilc_ros.nodes.pd_controller_node", "PdControllerNode",

@@ -103,10 +103,7 @@ class Supervisor:
         if name in self.procs:
             raise GraphError(f"process {name} started twice")
         env = self.env
-        # The recorder stays under normal scheduling: it is off the critical path (its
-        # queues are 2 s deep), and its zstd chunks would hold a core for milliseconds
-        # under SCHED_FIFO (separate layout: 97.9-98.7 % on time with it, 99.8 % without).
-        if self.rt_priority > 0 and name != registry.RECORDER:
+        if self.rt_priority > 0 and (name == COMPOSED or registry.node(name).realtime):
             env = {**env, "ILC_RT_PRIORITY": str(self.rt_priority)}
         pr = NodeProcess(name, cmd, env, self.logs / f"{name}.log")
         self.procs[name] = pr
