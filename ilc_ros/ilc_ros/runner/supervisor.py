@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from ilc_ros.realtime import NODE_RTTIME_US, MachineLimits
 from ilc_ros.runner import registry
 from ilc_ros.runner.bags import finalize_bags, set_aside_unfinished_bags, summary_finished
 from ilc_ros.runner.domain import GraphError, cleanup_shm, graph_env, private_domain
@@ -89,8 +90,9 @@ class NodeProcess:
 class Supervisor:
     """The processes of one run, by name; :meth:`stop` ends them all, once."""
 
-    def __init__(self, env: dict[str, str], logs: Path) -> None:
+    def __init__(self, env: dict[str, str], logs: Path, rt_priority: int = 0) -> None:
         self.env = env
+        self.rt_priority = rt_priority
         self.logs = logs
         self.procs: dict[str, NodeProcess] = {}
         self.manager_name = registry.MANAGER
@@ -100,7 +102,10 @@ class Supervisor:
         """Start ``cmd`` as the process ``name`` (log ``logs/<name>.log``)."""
         if name in self.procs:
             raise GraphError(f"process {name} started twice")
-        pr = NodeProcess(name, cmd, self.env, self.logs / f"{name}.log")
+        env = self.env
+        if self.rt_priority > 0 and (name == COMPOSED or registry.node(name).realtime):
+            env = {**env, "ILC_RT_PRIORITY": str(self.rt_priority)}
+        pr = NodeProcess(name, cmd, env, self.logs / f"{name}.log")
         self.procs[name] = pr
         return pr
 
@@ -212,11 +217,15 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
     ros_args = ["--ros-args", "--params-file", str(params)]
     with private_domain(opts.domain_id) as domain:
         env = graph_env(domain, opts.discovery_range)
-        if mode == "realtime" and opts.rt_priority > 0:
-            env["ILC_RT_PRIORITY"] = str(opts.rt_priority)
+        rt_priority = opts.rt_priority if mode == "realtime" else 0
+        if mode == "realtime":
+            limits = MachineLimits.read(opts.rt_priority)
+            print(limits.describe(opts.rt_priority, NODE_RTTIME_US), flush=True)
+            for warning in limits.warnings(opts.rt_priority):
+                print(f"warning: {warning}", file=sys.stderr, flush=True)
         print(f"graph: ROS_DOMAIN_ID={domain}, discovery {opts.discovery_range}, "
               f"{opts.processes} processes, logs in {logs}", flush=True)
-        sup = Supervisor(env, logs)
+        sup = Supervisor(env, logs, rt_priority)
         grace = 5.0
         try:
             if opts.processes == "composed":
