@@ -4,7 +4,8 @@ Modules: ``writer`` (:class:`TrialBagWriter`), ``bagfile`` (its MCAP file), ``la
 (names, ``metadata.yaml``, :class:`BagError`), ``definitions`` (message definitions, type
 hashes, QoS), ``recovery`` (a bag's state, recovery after a crash), ``reader`` (a bag back
 into a ``record``, through ``bag``, the open bag on the trial's grid), ``catalog`` (a run's
-bags, their metadata) and ``offload`` (the writer in a child process).
+bags, their metadata), ``offload`` (the writer in a child process) and ``trials`` (the
+recorder's policy: which trial's bag is open, when it closes).
 
 - :class:`TrialBagWriter` writes one trial's bag from serialized CDR bytes.
 - :func:`bag_status`, :func:`bag_is_complete`, :func:`recover_bag` deal with crashes.
