@@ -107,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"ilc_ros: {cfg['name']} | mode {args.mode} | trials 0..{cfg['trial']['iterations']}"
               f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
               flush=True)
+        _design_check(cfg)
         t0 = time.perf_counter()
         if args.mode == "offline":
             code = _run_offline(cfg, out, args.quiet)
@@ -132,6 +133,21 @@ def main(argv: list[str] | None = None) -> int:
         else:
             _print_table2(cfg, out)
     return code
+
+
+def _design_check(cfg: dict[str, Any]) -> None:
+    """Print the PD loop's stability margin and the law's convergence before anything moves.
+
+    Raises
+    ------
+    IlcConfigError
+        On an unstable design (the message names the keys to change).
+    """
+    from ilc_ros.core.design import design_check
+    from ilc_ros.core.experiment import Experiment
+
+    exp = Experiment(cfg)
+    print("\n".join(design_check(cfg, exp.model, exp.ref).lines), flush=True)
 
 
 def _print_table2(cfg: dict[str, Any], out: Path) -> None:

@@ -63,6 +63,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "gravity": Key("vec3", [0.0, 0.0, -9.81], "gravity in the world frame [m/s²]"),
         "effort_limit": Key("vec", [4.1] * 4, "symmetric effort limit [N·m]", lo=0.0,
                             positive=True),
+        "armature": Key("vec", [0.0] * 4, "reflected rotor inertia the model assumes (the ID, "
+                        "the model law and the design check use it) [kg·m²]", lo=0.0),
     },
     "trajectory": {
         "kind": Key("str", "sine", "sine (eq. 33) or csv", choices=("sine", "csv")),
@@ -92,11 +94,14 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                positive=True),
     },
     "learning": {
-        "law": Key("str", "paper", "paper (eq. 8) or robust (Q-filtered eq. 8)",
-                   choices=("paper", "robust")),
+        "law": Key("str", "paper", "paper (eq. 8), robust (Q-filtered eq. 8) or model "
+                   "(inverse of the linearised model, Q-filtered)",
+                   choices=("paper", "robust", "model")),
         "gamma": Key("float", 0.3, "learning gain [-]", lo=0.0, positive=True),
-        "q_cutoff": Key("float", 2.0, "robust: Q-filter cut-off [Hz]", lo=0.0, positive=True),
-        "q_order": Key("int", 2, "robust: Butterworth order of one Q-filter pass", lo=1, hi=8),
+        "q_cutoff": Key("float", 2.0, "robust: Q-filter cut-off; model: its upper bound (the "
+                        "design check picks the cut-off) [Hz]", lo=0.0, positive=True),
+        "q_order": Key("int", 2, "robust, model: Butterworth order of one Q-filter pass",
+                       lo=1, hi=8),
         "feedforward_limit": Key("vec", [4.1] * 4, "bound on |tau_ilc| [N·m]", lo=0.0,
                                  positive=True),
         "monitor": Key("str", "none", "on RMSE growth: none (report), stop, rollback",
@@ -105,6 +110,18 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  lo=0.0),
         "monitor_patience": Key("int", 1, "consecutive tripped trials before learning "
                                 "freezes (1: at the first)", lo=1, hi=1000),
+    },
+    "design": {
+        "mass_uncertainty": Key("float", 0.5, "design check: the true inertia and gravity "
+                                "torque may be (1+u) or 1/(1+u) times the model's [-]", lo=0.0),
+        "friction": Key("vec", [0.6] * 4, "design check: unmodelled viscous friction up to "
+                        "[N·m·s/rad]", lo=0.0),
+        "friction_min": Key("vec", [0.1] * 4, "design check: and at least (the gearbox's "
+                            "least damping) [N·m·s/rad]", lo=0.0),
+        "delay": Key("float", 0.0, "loop delay beyond the zero-order hold, for the check and "
+                     "the model law's lead [s]", lo=0.0),
+        "margin": Key("float", 0.05, "the law's convergence factor must stay below 1 - margin "
+                      "(model law: picks its Q cut-off by it) [-]", lo=0.0, hi=0.9),
     },
     "plant": {
         "integrator": Key("str", "euler", "semi-implicit euler or rk4", choices=("euler", "rk4")),

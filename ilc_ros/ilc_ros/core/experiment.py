@@ -42,11 +42,30 @@ def build_model(cfg: dict[str, Any]) -> RobotModel:
     r = cfg["robot"]
     try:
         path = resolve_package_uri(r["urdf"], Path(cfg["config_dir"]))
-        return RobotModel.from_urdf(path, r["joints"], r["gravity"])
+        model = RobotModel.from_urdf(path, r["joints"], r["gravity"])
+        _set_armature(model, r["armature"])
+        return model
     except IlcModelError as exc:
         if exc.about_joints:
             raise IlcConfigError("robot.joints", r["joints"], str(exc)) from exc
         raise IlcConfigError("robot.urdf", r["urdf"], str(exc)) from exc
+
+
+def _set_armature(model: RobotModel, armature: list[float]) -> None:
+    """Give ``model`` the reflected rotor inertia (n,) [kg·m²]; Pinocchio's RNEA and ABA
+    include it."""
+    arm = np.zeros(model.model.nv)
+    arm[model._idx] = armature
+    model.model.armature = arm
+
+
+def build_reference(cfg: dict[str, Any], trajectory: Trajectory, n_samples: int
+                    ) -> ReferenceTable:
+    """The control-grid table of ``n_samples`` built from the knots, as every node builds it."""
+    period_ns = round(1e9 / float(cfg["trial"]["rate"]))
+    knot_ns = round(1e9 / float(cfg["trial"]["reference_rate"]))
+    knots = Knots.sample(trajectory, (n_samples - 1) * period_ns, knot_ns)
+    return ReferenceTable.from_knots(knots, n_samples, period_ns)
 
 
 def build_trajectory(cfg: dict[str, Any]) -> Trajectory:
@@ -69,11 +88,9 @@ def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plan
         true = true.with_payload(p["payload_mass"], p["payload_frame"], p["payload_com"])
     except IlcModelError as exc:
         raise IlcConfigError("plant.payload_frame", p["payload_frame"], str(exc)) from exc
-    if any(p["armature"]):
-        # Pinocchio's ABA includes the armature: the gearbox's reflected rotor inertia.
-        arm = np.empty(true.n)
-        arm[true._idx] = p["armature"]
-        true.model.armature = arm
+    # Pinocchio's ABA includes the armature: the gearbox's reflected rotor inertia. Always
+    # the plant's own, never the copy of what the nominal model assumes (robot.armature).
+    _set_armature(true, p["armature"])
     return Plant(
         true,
         period,
@@ -97,13 +114,33 @@ def build_pd(cfg: dict[str, Any]) -> PDController:
 
 
 def build_law(cfg: dict[str, Any]) -> LearningLaw:
-    """The learning law of ``cfg['learning']`` at the rate ``cfg['trial']['rate']``."""
+    """The learning law of ``cfg['learning']`` at the rate ``cfg['trial']['rate']``.
+
+    The model law needs the whole configuration (robot, controller, trajectory, design):
+    it builds its reference for a trial's length exactly as the nodes do.
+    """
     lc = cfg["learning"]
     limit = np.asarray(lc["feedforward_limit"])
+    rate = float(cfg["trial"]["rate"])
     if lc["law"] == "paper":
         return PaperLaw(lc["gamma"], limit)
-    qf = QFilter(lc["q_cutoff"], float(cfg["trial"]["rate"]), lc["q_order"])
-    return RobustLaw(lc["gamma"], qf, limit)
+    if lc["law"] == "robust":
+        return RobustLaw(lc["gamma"], QFilter(lc["q_cutoff"], rate, lc["q_order"]), limit)
+    from ilc_ros.core.design import design_check
+    from ilc_ros.core.model_law import ModelLaw
+
+    model, traj, c = build_model(cfg), build_trajectory(cfg), cfg["controller"]
+
+    def reference(n: int) -> ReferenceTable:
+        return build_reference(cfg, traj, n)
+
+    def qfilter(n: int) -> QFilter:
+        fc = design_check(cfg, model, reference(n), strict=False).q_cutoff
+        return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
+
+    lead = 0.5 + float(cfg["design"]["delay"]) * rate
+    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
+                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"], lead, limit)
 
 
 def build_envelope(cfg: dict[str, Any], model: RobotModel) -> Envelope:

@@ -41,6 +41,12 @@ class HardwarePhase:
                                     self.hw["settle_velocity"], self.hw["settle_time"])
         self.samples: list[tuple[int, FloatArray]] = []
         self.n_home = 0
+        # Static correction of the hold: after a homing move that did not settle, Kp times
+        # its remaining error (gravity and payload the model lacks), so that the next move
+        # settles within a few encoder counts; cleared once one settles (the memory's first
+        # sample then holds the arm, see homing_feedforward).
+        self.kp = np.asarray(cfg["controller"]["kp"], dtype=np.float64)
+        self.offset = np.zeros(exp.n)
 
     def plan_homing(self) -> tuple[Knots, int] | None:
         """Knots and sample count of a move from the latest sample to q_d(0), or None."""
@@ -64,15 +70,17 @@ class HardwarePhase:
         (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
         undo: it is the trial's initial condition.
         """
-        tau0 = np.asarray(tau0, dtype=np.float64)
+        tau0 = np.asarray(tau0, dtype=np.float64) + self.offset
         blend = QuinticMove(np.zeros_like(tau0), tau0, self.hw["home_time"])
         return blend.evaluate(np.arange(self.n_home) / self.exp.rate)[0]
 
     def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
         """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
         if t >= self.hw["home_time"] and self.settle.update(t, q, v):
+            self.offset = np.zeros_like(self.offset)
             return "settled"
         if t > self.hw["home_time"] + self.hw["settle_window"]:
+            self.offset = self.offset + self.kp * (self.exp.ref.q[0] - q)
             return "failed"
         return "moving"
 

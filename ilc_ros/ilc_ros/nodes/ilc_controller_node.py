@@ -1,4 +1,4 @@
-"""Learned-feedforward node (paper eq. 8 or the robust law).
+"""Learned-feedforward node (paper eq. 8, the robust or the model law).
 
 Plays the memory the manager sent on ``/ilc/feedforward`` sample by sample on
 ``/ilc/effort/learning``, records the feedback on ``/ilc/effort/feedback``, and when
@@ -9,6 +9,7 @@ the manager ends the trial applies the learning law and publishes the result on
 from __future__ import annotations
 
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -44,7 +45,10 @@ class IlcControllerNode(FeedforwardFollower):
     """Feedforward ``tau_ilc`` and the update of ``learning.*``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("ilc_controller", ["learning", "trial"], topics.EFFORT_ILC, **kwargs)
+        # The model law is built from the arm's model, PD and reference: their sections too.
+        super().__init__("ilc_controller", ["learning", "trial", "controller", "trajectory",
+                                            "design"], topics.EFFORT_ILC, **kwargs)
+        self.cfg["config_dir"] = str(Path.cwd())  # the runner passes absolute paths
         self.law: LearningLaw = build_law(self.cfg)
         self.jmap = JointMap(self.joints)
         self.memory: FloatArray | None = None

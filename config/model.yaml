@@ -1,0 +1,71 @@
+# The model law on the paper's experiment: same arm, plant, trajectory and PD gains as
+# config/paper.yaml; only the learning (and design) sections differ.
+# With the XM430 sensor: --set plant.sensor_resolution=1.5339808e-3
+#   --set plant.velocity_resolution=0.023981
+name: model
+description: >
+  The paper's plant and trajectory with the model law: the inverse of the URDF's
+  dynamics linearised along q_d, through the PD, behind a zero-phase Q-filter whose
+  cut-off the design check picks for the stated uncertainty.
+
+robot:
+  urdf: package://ilc_ros/urdf/open_manipulator_x.urdf
+  joints: [joint1, joint2, joint3, joint4]
+  gravity: [0.0, 0.0, -9.81]
+  effort_limit: [4.1, 4.1, 4.1, 4.1]   # N·m, XM430-W350 stall torque at 12 V
+
+trajectory:                            # eq. 33
+  kind: sine
+  amplitude: [2.0943951023931953, 0.7853981633974483, 0.7853981633974483, 1.0471975511965976]
+  omega: [0.4, 0.6, 1.5, 1.0]          # rad/s
+  phase: [0.0, 0.0, 0.0, 0.0]
+  offset: [0.0, 0.0, 0.0, 0.0]
+
+trial:
+  duration: 20.0     # s; the paper does not say; 20 s covers a period of joint1 (15.7 s)
+  rate: 1000.0       # Hz
+  iterations: 10
+
+controller:
+  kp: [8.0, 8.0, 8.0, 8.0]
+  kd: [0.1, 0.1, 0.1, 0.1]
+  velocity: filtered       # the paper low-pass filters the position derivative
+  velocity_cutoff: 50.0    # Hz; not stated in the paper. About twice the stiffest PD
+                           # loop's natural frequency (wrist: sqrt(8/3.8e-4) = 23 Hz)
+
+learning:
+  law: model
+  gamma: 1.0               # ask for the whole error each trial: the model says how
+  q_cutoff: 10.0           # Hz: upper bound; the design check picks the highest cut-off
+  q_order: 2               # at which the law contracts over design.* (printed at start)
+  feedforward_limit: [4.1, 4.1, 4.1, 4.1]
+  monitor: rollback        # a safety net only: the law does not grow on this plant
+  monitor_tolerance: 0.1
+
+design:                    # what the law assumes about the arm it has not seen
+  mass_uncertainty: 0.5    # inertia and gravity torque within x/÷ 1.5 of the URDF's
+  friction: [0.6, 0.6, 0.6, 0.6]        # N·m·s/rad, unmodelled viscous friction, at most
+  friction_min: [0.1, 0.2, 0.15, 0.1]    # and at least (the gearbox always damps some)
+  delay: 0.0               # s beyond the zero-order hold: none in simulation
+  margin: 0.05
+
+plant:
+  # Model mismatch. The paper states none, but without one ID + PD tracks almost
+  # perfectly and Table 2's "before" column cannot happen. Calibrated against that
+  # column only (trial-0 RMSE 0.0146 / 0.0216 / 0.0260 / 0.0198 rad against the
+  # paper's 0.0145 / 0.0217 / 0.0262 / 0.0191), never against the learning result:
+  #  * links 20 % heavier than the URDF, inertias likewise (the real arm is ~0.1 kg
+  #    heavier than its URDF: FACTS.md);
+  #  * unmodelled joint friction: viscous in N·m·s/rad, larger on joint2, which
+  #    carries the arm's weight through its gear, and Coulomb 0.05 N·m, inside the
+  #    0.015-0.11 N·m identified on a real arm (FACTS.md).
+  mass_scale: 1.2
+  inertia_scale: 1.2
+  viscous: [0.12, 0.28, 0.185, 0.15]
+  coulomb: [0.05, 0.05, 0.05, 0.05]
+  coulomb_velocity: 0.02   # rad/s, tanh smoothing of sign(v)
+  integrator: euler        # semi-implicit; 4 substeps per 1 ms sample. Halving the
+  substeps: 4              # step changes trial-0 RMSE by < 0.01 % (test_plant_accuracy)
+  sensor_resolution: 0.0   # ideal sensor, as a Simulink model; the XM430's 1.5339808e-3
+  sensor_noise: 0.0        # rad/count is exercised by config/robust.yaml's variant
+seed: 0
