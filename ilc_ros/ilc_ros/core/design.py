@@ -37,7 +37,7 @@ from ilc_ros.core.model import RobotModel
 from ilc_ros.core.model_law import linearise
 from ilc_ros.core.trajectory import ReferenceTable
 
-__all__ = ["DesignReport", "design_check", "loop_matrices"]
+__all__ = ["DesignReport", "design_check", "loop_matrices", "pre_cutoff"]
 
 _W = np.pi * np.logspace(-3.5, 0, 200)  # rad/sample, up to Nyquist
 
@@ -112,6 +112,11 @@ def loop_matrices(j: float, b: float, k: float, kp: float, kd: float, period: fl
     return a, bw, kz
 
 
+def pre_cutoff(q_cutoff: float, rate: float) -> float:
+    """Cut-off [Hz] of the model law's error estimate: twice the Q's, below Nyquist."""
+    return min(2.0 * q_cutoff, 0.45 * rate)
+
+
 def _response(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
     """``c (zI - a)^-1 b`` on :data:`_W`, complex (len(_W),)."""
     z = np.exp(1j * _W)[:, None, None] * np.eye(a.shape[0]) - a
@@ -154,14 +159,16 @@ def _poses(ref: ReferenceTable, count: int = 12) -> ReferenceTable:
 
 
 def design_check(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable,
-                 strict: bool = True) -> DesignReport:
+                 strict: bool = True, margins: bool = True) -> DesignReport:
     """Check the PD loop and the law of ``cfg`` along ``ref`` with ``model`` (the nominal).
 
     Raises
     ------
     IlcConfigError
         With ``strict``, if the PD loop is unstable at a corner of the stated uncertainty,
-        or the robust or model law would not converge monotonically.
+        or the robust or model law would not converge even on its own model.
+
+    With ``margins=False`` the gain margins are not searched (the law only needs its Q).
     """
     c, lc, dz = cfg["controller"], cfg["learning"], cfg["design"]
     rate = float(cfg["trial"]["rate"])
@@ -208,7 +215,7 @@ def design_check(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable,
         # Gain margin at the lightest corner (the one a stiffer PD destabilises first).
         p = int(np.argmin(jd[:, jn]))
         margin[jn] = 100.0
-        for gm in np.geomspace(1.0, 100.0, 60):
+        for gm in np.geomspace(1.0, 100.0, 60) if margins else ():
             a = loop_matrices(jd[p, jn] / (1 + u), fric_lo[jn], kdiag[p, jn] / (1 + u),
                               kp[jn] * gm, kd[jn] * gm, T, delay, c["velocity"], alpha)[0]
             if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
@@ -262,7 +269,7 @@ def _law_lines(rep: DesignReport, cfg: dict[str, Any], mx: FloatArray, nom: Floa
 
         def curves(f: float) -> tuple[FloatArray, FloatArray, float, float]:
             q = _q_gain(f, rate, order)
-            vals = np.abs(1 + q * hgs)
+            vals = np.abs(1 + _q_gain(pre_cutoff(f, rate), rate, order) * hgs)
             w, w_nom = vals.max(axis=0), vals[is_nom].max(axis=0)
             return w, w_nom, float(np.max(q * w)), float(np.max(q * w_nom))
 

@@ -135,7 +135,7 @@ def build_law(cfg: dict[str, Any]) -> LearningLaw:
         return build_reference(cfg, traj, n)
 
     def qfilter(n: int) -> QFilter:
-        fc = design_check(cfg, model, reference(n), strict=False).q_cutoff
+        fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
         return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
 
     lead = 0.5 + float(cfg["design"]["delay"]) * rate

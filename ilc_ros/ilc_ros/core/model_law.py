@@ -9,13 +9,13 @@ arm by ``δq`` where
 (all matrices time-varying, (n, n) per sample). The law asks for ``δq = e``, the error
 the trial left, and filters the result with a zero-phase Q:
 
-    ``tau_ilc[k] = Q(tau_ilc[k-1] + gamma * L Q e[k-1])``.
+    ``tau_ilc[k] = Q(tau_ilc[k-1] + gamma * L Q2 e[k-1])`` (``Q2``: Q at twice its cut-off).
 
 The error is not the raw quantised reading: it is recovered from the feedback effort the PD
 actually applied, by inverting the PD's own velocity path sample by sample
 (exact for the filtered-derivative path, a first-order estimate fusing the encoder and
-velocity readings for the measured path). It then goes through the same Q as the
-memory before it is differentiated (a zero-phase estimate of the repetitive error).
+velocity readings for the measured path). It is low-passed (zero-phase, at twice the
+Q's cut-off) before it is differentiated: an estimate of the repetitive error.
 The law therefore needs only ``(tau_ilc, tau_fb)``, as every other law: it is the same
 call in every mode.
 """
@@ -168,6 +168,7 @@ class ModelLaw(LearningLaw):
         self.qfilter_for = qfilter
         self.lead = float(lead)
         self._cache: tuple[int, ReferenceTable, Linearisation, QFilter] | None = None
+        self._pre_q: QFilter | None = None
 
     def prepared(self, n_samples: int) -> tuple[ReferenceTable, Linearisation, QFilter]:
         """Reference, linearisation and Q for a trial of ``n_samples`` (computed once)."""
@@ -199,6 +200,15 @@ class ModelLaw(LearningLaw):
             raise IlcShapeError(f"tau_ilc has {tau_ilc.shape[1]} joints, model {self.model.n}")
         e = error_from_feedback(tau_fb, ref, self.kp, self.kd, self.period, self.velocity,
                                 self.cutoff_hz)
-        # The estimate goes through Q before it is differentiated: the encoder's steps,
-        # twice differentiated, would otherwise leave ~0.3 N·m of noise in the memory.
-        return q(tau_ilc + self.gamma * self.correction(q(e), lin))
+        # The estimate is low-passed (zero-phase, twice Q's cut-off) before it is
+        # differentiated: the encoder's steps, twice differentiated, would otherwise leave
+        # ~0.3 N·m of noise in the memory (measured with the XM430's 1.53 mrad steps).
+        return q(tau_ilc + self.gamma * self.correction(self._pre(q)(e), lin))
+
+    def _pre(self, q: QFilter) -> QFilter:
+        from ilc_ros.core.design import pre_cutoff
+
+        fc = pre_cutoff(q.cutoff_hz, q.rate_hz)
+        if self._pre_q is None or self._pre_q.cutoff_hz != fc:
+            self._pre_q = QFilter(fc, q.rate_hz, q.order)
+        return self._pre_q
