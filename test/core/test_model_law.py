@@ -84,7 +84,7 @@ def test_inverse_model_converges_in_one_trial_on_a_linear_plant() -> None:
 def test_loop_matrices_match_a_hand_discretisation() -> None:
     # double integrator, PD on the sample, zero-order hold, no delay
     j, kp, kd, t = 0.01, 8.0, 0.1, 1e-3
-    a, bw, kz = loop_matrices(j, 0.0, 0.0, kp, kd, t, 0.0, "measured", 0.0)
+    a, bw, _ = loop_matrices(j, 0.0, 0.0, kp, kd, t, 0.0, "measured", 0.0)
     phi = np.array([[1.0, t], [0.0, 1.0]])
     g = np.array([t * t / (2 * j), t / j])
     want = phi + np.outer(g, [-kp, -kd])

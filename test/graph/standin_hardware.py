@@ -58,6 +58,7 @@ class StandInArm(Node):
         self.plant.reset(np.array(start), np.zeros(4))
         self.order = [JOINTS.index(j) for j in PUBLISHED_ORDER]
         self.cmd = np.zeros(4)
+        self.engaged = False  # servos hold their pose until the first effort command
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(JointState, "/joint_states", qos)
         self.create_subscription(Float64MultiArray, "/effort_controller/commands",
@@ -66,10 +67,11 @@ class StandInArm(Node):
     def on_command(self, msg: Float64MultiArray) -> None:
         data = np.asarray(msg.data, dtype=np.float64)
         if data.shape == (4,) and np.all(np.isfinite(data)):
-            self.cmd = data
+            self.cmd, self.engaged = data, True
 
     def tick(self) -> None:
-        self.plant.step(self.cmd)
+        if self.engaged:  # before: a servo in position mode, holding where it was left
+            self.plant.step(self.cmd)
         q, v = self.plant.measure()
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
