@@ -261,6 +261,9 @@ def _law_lines(rep: DesignReport, cfg: dict[str, Any], mx: FloatArray, nom: Floa
             + (f"not monotonic above {over.min():.3g} Hz (the error regrows over many "
                "trials; learning.monitor guards it)" if over.size else "monotonic"))
         return
+    if not float(lc["q_cutoff"]) < rate / 2:  # the Q-filter's own rule, checked first
+        raise IlcConfigError("learning.q_cutoff", lc["q_cutoff"],
+                             f"must be in (0, {rate / 2}) Hz (Nyquist)")
     cap = min(float(lc["q_cutoff"]), 0.45 * rate)
     fc, robust_ok = cap, True
     if law == "model":
