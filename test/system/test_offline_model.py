@@ -29,7 +29,7 @@ def test_model_law_on_the_paper_plant() -> None:
     rm = _worst([], 10)
     assert np.all(rm[2] <= PAPER_AFTER_10), rm[2]
     assert rm[10].max() <= 0.1e-3, rm[10]
-    assert rm[3].max() <= 0.55e-3, rm[3]  # floor 0.5 mrad: measured 0.535 (see README)
+    assert rm[3].max() <= 0.5e-3, rm[3]
 
 
 def test_model_law_robust_to_a_heavier_arm_with_twice_the_friction() -> None:

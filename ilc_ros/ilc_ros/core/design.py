@@ -198,7 +198,8 @@ def design_check(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable,
             jn_p, k_p = jd[p, jn], kdiag[p, jn]
             h = np.ones(len(_W), complex)
             if law == "model":
-                inv = jn_p * d1**2 + (ddiag[p, jn] + kd[jn]) * d1 + k_p + kp[jn]
+                damp = ddiag[p, jn] + fric_lo[jn] + kd[jn]  # the law's, friction_min in
+                inv = jn_p * d1**2 + damp * d1 + k_p + kp[jn]
                 h = inv / fb_of_e[jn] * lead
             for s, bb in [(1.0, fric_lo[jn])] + [(s, b) for s in scales
                                                  for b in (fric_lo[jn], fric[jn])]:

@@ -140,7 +140,8 @@ def build_law(cfg: dict[str, Any]) -> LearningLaw:
 
     lead = 0.5 + float(cfg["design"]["delay"]) * rate
     return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
-                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"], lead, limit)
+                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"], lead, limit,
+                    np.asarray(cfg["design"]["friction_min"]))
 
 
 def build_envelope(cfg: dict[str, Any], model: RobotModel) -> Envelope:

@@ -4,9 +4,9 @@ The closed loop (plant plus PD) is linearised along the reference with Pinocchio
 derivatives (armature included): a change ``δτ`` of the learned feedforward moves the
 arm by ``δq`` where
 
-    ``M(q_d) δq̈ + (∂τ/∂q̇ + Kd) δq̇ + (∂τ/∂q + Kp) δq = δτ``
+    ``M(q_d) δq̈ + (∂τ/∂q̇ + b + Kd) δq̇ + (∂τ/∂q + Kp) δq = δτ``
 
-(all matrices time-varying, (n, n) per sample). The law asks for ``δq = e``, the error
+(all matrices time-varying, (n, n) per sample; ``b`` the least viscous friction stated). The law asks for ``δq = e``, the error
 the trial left, and filters the result with a zero-phase Q:
 
     ``tau_ilc[k] = Q(tau_ilc[k-1] + gamma * L Q2 e[k-1])`` (``Q2``: Q at twice its cut-off).
@@ -150,13 +150,16 @@ class ModelLaw(LearningLaw):
         (the held command acts, on average, half a period after it is computed) plus the
         stated loop delay.
     limit : (n,) array_like [N·m] or None
+    viscous : (n,) array_like [N·m·s/rad] or None
+        Viscous friction the arm is known to have at least (``design.friction_min``): the
+        URDF has none, and the gearbox always damps some.
     """
 
     def __init__(
         self, model: RobotModel, reference: Callable[[int], ReferenceTable], period: float,
         kp: FloatArray, kd: FloatArray, velocity: str, cutoff_hz: float,
         qfilter: Callable[[int], QFilter], gamma: float = 1.0, lead: float = 0.5,
-        limit: FloatArray | None = None,
+        limit: FloatArray | None = None, viscous: FloatArray | None = None,
     ) -> None:
         super().__init__(gamma, limit)
         self.model = model
@@ -167,6 +170,8 @@ class ModelLaw(LearningLaw):
         self.velocity, self.cutoff_hz = velocity, float(cutoff_hz)
         self.qfilter_for = qfilter
         self.lead = float(lead)
+        self.viscous = np.zeros_like(self.kp) if viscous is None \
+            else np.asarray(viscous, dtype=np.float64)
         self._cache: tuple[int, ReferenceTable, Linearisation, QFilter] | None = None
         self._pre_q: QFilter | None = None
 
@@ -188,7 +193,7 @@ class ModelLaw(LearningLaw):
         d = (np.einsum("tij,tj->ti", lin.mass, edd)
              + np.einsum("tij,tj->ti", lin.damping, ed)
              + np.einsum("tij,tj->ti", lin.stiffness, e)
-             + self.kd * ed + self.kp * e)
+             + (self.kd + self.viscous) * ed + self.kp * e)
         if self.lead:
             idx = np.arange(d.shape[0], dtype=np.float64)
             d = np.column_stack([np.interp(idx + self.lead, idx, col) for col in d.T])
