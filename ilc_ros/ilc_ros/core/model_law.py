@@ -6,8 +6,9 @@ arm by ``δq`` where
 
     ``M(q_d) δq̈ + (∂τ/∂q̇ + b + Kd) δq̇ + (∂τ/∂q + Kp) δq = δτ``
 
-(all matrices time-varying, (n, n) per sample; ``b`` the least viscous friction stated). The law asks for ``δq = e``, the error
-the trial left, and filters the result with a zero-phase Q:
+(all matrices time-varying, (n, n) per sample; ``b`` the least viscous friction the
+design states). The law asks for ``δq = e``, the error the trial left, and filters the
+result with a zero-phase Q:
 
     ``tau_ilc[k] = Q(tau_ilc[k-1] + gamma * L Q2 e[k-1])`` (``Q2``: Q at twice its cut-off).
 
