@@ -48,7 +48,8 @@ controller:
 learning:
   law: model            # measured best on the stand-in arms (README, learning table)
   gamma: 0.8            # below 1: the feedback of a quantised arm is noisier
-  q_cutoff: 8.0         # Hz, upper bound; the design check picks the cut-off
+  q_cutoff: 4.0         # Hz, upper bound (the design check allows 8): a trial's start
+                        # transient after homing is not repetitive; learn less of it
   q_order: 2
   feedforward_limit: [1.0, 1.0, 1.0, 1.0]   # N·m: the learned part never dominates
   monitor: rollback

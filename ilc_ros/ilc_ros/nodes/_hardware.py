@@ -80,7 +80,9 @@ class HardwarePhase:
             self.offset = np.zeros_like(self.offset)
             return "settled"
         if t > self.hw["home_time"] + self.hw["settle_window"]:
-            self.offset = self.offset + self.kp * (self.exp.ref.q[0] - q)
+            err = self.exp.ref.q[0] - q
+            if np.all(np.abs(v) <= self.hw["settle_velocity"]) and np.all(np.abs(err) < 0.1):
+                self.offset = self.offset + self.kp * err  # at rest: a static error only
             return "failed"
         return "moving"
 
