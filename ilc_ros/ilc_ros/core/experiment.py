@@ -126,22 +126,10 @@ def build_law(cfg: dict[str, Any]) -> LearningLaw:
         return PaperLaw(lc["gamma"], limit)
     if lc["law"] == "robust":
         return RobustLaw(lc["gamma"], QFilter(lc["q_cutoff"], rate, lc["q_order"]), limit)
-    from ilc_ros.core.design import design_check
-    from ilc_ros.core.model_law import ModelLaw
+    from ilc_ros.core.model_law import model_law
 
-    model, traj, c = build_model(cfg), build_trajectory(cfg), cfg["controller"]
-
-    def reference(n: int) -> ReferenceTable:
-        return build_reference(cfg, traj, n)
-
-    def qfilter(n: int) -> QFilter:
-        fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
-        return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
-
-    lead = 0.5 + float(cfg["design"]["delay"]) * rate
-    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
-                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"], lead, limit,
-                    np.asarray(cfg["design"]["friction_min"]))
+    traj = build_trajectory(cfg)
+    return model_law(cfg, build_model(cfg), lambda n: build_reference(cfg, traj, n))
 
 
 def build_envelope(cfg: dict[str, Any], model: RobotModel) -> Envelope:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -37,7 +38,7 @@ from ilc_ros.core.learning import LearningLaw
 from ilc_ros.core.model import RobotModel
 from ilc_ros.core.trajectory import ReferenceTable
 
-__all__ = ["Linearisation", "linearise", "ModelLaw", "error_from_feedback"]
+__all__ = ["Linearisation", "linearise", "ModelLaw", "error_from_feedback", "model_law"]
 
 
 @dataclass
@@ -218,3 +219,25 @@ class ModelLaw(LearningLaw):
         if self._pre_q is None or self._pre_q.cutoff_hz != fc:
             self._pre_q = QFilter(fc, q.rate_hz, q.order)
         return self._pre_q
+
+
+def model_law(cfg: dict[str, Any], model: RobotModel,
+              reference: Callable[[int], ReferenceTable]) -> ModelLaw:
+    """The model law of a resolved configuration (``learning``, ``controller``, ``design``).
+
+    Its Q cut-off is the design check's for the trial's reference (computed once per trial
+    length); the correction leads by half a sample plus ``design.delay``.
+    """
+    from ilc_ros.core.design import design_check  # design builds on this module
+
+    lc, c, rate = cfg["learning"], cfg["controller"], float(cfg["trial"]["rate"])
+
+    def qfilter(n: int) -> QFilter:
+        fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
+        return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
+
+    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
+                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
+                    0.5 + float(cfg["design"]["delay"]) * rate,
+                    np.asarray(lc["feedforward_limit"]),
+                    np.asarray(cfg["design"]["friction_min"]))

@@ -15,8 +15,45 @@ import numpy as np
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcValueError
+from ilc_ros.core.trial import grid_index
 
-__all__ = ["HoldStepper", "SteppedPlant", "TickStats"]
+__all__ = ["HoldStepper", "SteppedPlant", "TickStats", "stall_period"]
+
+#: Stalls shorter than this [s] are noise for :func:`stall_period`.
+PATTERN_MIN_STALL = 0.01
+
+
+def stall_period(starts: FloatArray, tolerance: float = 0.05) -> float | None:
+    """The period [s] at which stalls recur, if they do; else None.
+
+    Stalls that start at whole multiples of one period (over 0.1 s; four stalls at least,
+    four in five gaps fitting) are a machine's or a kernel's pattern, not noise: Linux's
+    starvation guard takes 50 ms of every 1 s from a SCHED_FIFO thread that does not
+    sleep. Stalls less than 0.1 s apart count as one.
+
+    Parameters
+    ----------
+    starts : (m,) ndarray [s]
+        Start times of the stalls, any order.
+    tolerance : float
+        How far a gap may be from a whole number of periods, as a fraction of one.
+
+    Returns
+    -------
+    float or None
+        The period [s], fitted over the gaps that fit.
+    """
+    t = np.sort(np.asarray(starts, dtype=np.float64))
+    gaps = np.diff(t)
+    gaps = gaps[gaps > 0.1]
+    if gaps.size < 3:
+        return None
+    base = float(np.median(gaps))
+    cycles = np.maximum(np.round(gaps / base), 1.0)
+    fits = np.abs(gaps / base - cycles) <= tolerance
+    if np.count_nonzero(fits) < 0.8 * gaps.size:
+        return None
+    return float(gaps[fits].sum() / cycles[fits].sum())
 
 
 class TickStats:
@@ -66,8 +103,7 @@ class TickStats:
 
     def index(self, ns: int) -> int:
         """Index of the sample stamped ``ns`` [ns]; -1 if it is none of the trial's."""
-        i, off = divmod(ns - self.start_ns, self.period_ns)
-        return i if off == 0 and 0 <= i < self.n else -1
+        return grid_index(ns, self.start_ns, self.period_ns, self.n)
 
     def published(self, ns: int, wall: float) -> None:
         """Sample stamped ``ns`` [ns] went out at ``wall`` [s]."""
@@ -118,7 +154,9 @@ class TickStats:
             ``latency_p50_ms``/``latency_p99_ms`` (publish to command arrival [ms], -1 if
             none arrived), ``answered_fraction`` (samples with a command at all, of every
             sample published or skipped), ``skipped_samples``, ``stalls`` and
-            ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``).
+            ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``),
+            ``stall_period_s`` (stalls of 10 ms or more recurring at a fixed period, see
+            :func:`stall_period`; None if they do not).
         """
         sent = ~np.isnan(self.pub_wall)
         if np.count_nonzero(sent) < 3:
@@ -134,7 +172,14 @@ class TickStats:
                 "answered_fraction": lat.size / (np.count_nonzero(sent) + skipped),
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
-                                   sorted(self.skips, key=lambda x: -x[1])[:10]]}
+                                   sorted(self.skips, key=lambda x: -x[1])[:10]],
+                "stall_period_s": self.stall_period()}
+
+    def stall_period(self) -> float | None:
+        """:func:`stall_period` of this trial's stalls of :data:`PATTERN_MIN_STALL` or more."""
+        starts = [(reached - missed) * self.period for reached, missed in self.skips
+                  if missed * self.period >= PATTERN_MIN_STALL]
+        return stall_period(np.asarray(starts))
 
 
 class SteppedPlant(Protocol):
