@@ -24,6 +24,7 @@ is reported, not refused, since it is the paper's law as written.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,11 +34,12 @@ from scipy.signal import butter, sosfreqz
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.filters import QFilter
 from ilc_ros.core.model import RobotModel
-from ilc_ros.core.model_law import linearise
+from ilc_ros.core.model_law import ModelLaw, linearise, pre_cutoff
 from ilc_ros.core.trajectory import ReferenceTable
 
-__all__ = ["DesignReport", "design_check", "loop_matrices", "pre_cutoff"]
+__all__ = ["DesignReport", "design_check", "loop_matrices", "model_law"]
 
 _W = np.pi * np.logspace(-3.5, 0, 200)  # rad/sample, up to Nyquist
 
@@ -110,11 +112,6 @@ def loop_matrices(j: float, b: float, k: float, kp: float, kd: float, period: fl
     for s in range(1, nh):
         a[h0 + s, h0 + s - 1] = 1.0
     return a, bw, kz
-
-
-def pre_cutoff(q_cutoff: float, rate: float) -> float:
-    """Cut-off [Hz] of the model law's error estimate: twice the Q's, below Nyquist."""
-    return min(2.0 * q_cutoff, 0.45 * rate)
 
 
 def _response(a: FloatArray, b: FloatArray, c: FloatArray) -> FloatArray:
@@ -311,3 +308,23 @@ def _law_lines(rep: DesignReport, cfg: dict[str, Any], mx: FloatArray, nom: Floa
             f"the {law} law diverges even on its own model (sup|Q(1 + gamma H G)| = "
             f"{f_nom:.3f}): lower learning.q_cutoff or learning.gamma, or state "
             "design.friction_min")
+
+
+def model_law(cfg: dict[str, Any], model: RobotModel,
+              reference: Callable[[int], ReferenceTable]) -> ModelLaw:
+    """The model law of a resolved configuration (``learning``, ``controller``, ``design``).
+
+    Its Q cut-off is the design check's for the trial's reference (computed once per trial
+    length); the correction leads by half a sample plus ``design.delay``.
+    """
+    lc, c, rate = cfg["learning"], cfg["controller"], float(cfg["trial"]["rate"])
+
+    def qfilter(n: int) -> QFilter:
+        fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
+        return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
+
+    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
+                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
+                    0.5 + float(cfg["design"]["delay"]) * rate,
+                    np.asarray(lc["feedforward_limit"]),
+                    np.asarray(cfg["design"]["friction_min"]))

@@ -126,7 +126,7 @@ def build_law(cfg: dict[str, Any]) -> LearningLaw:
         return PaperLaw(lc["gamma"], limit)
     if lc["law"] == "robust":
         return RobustLaw(lc["gamma"], QFilter(lc["q_cutoff"], rate, lc["q_order"]), limit)
-    from ilc_ros.core.model_law import model_law
+    from ilc_ros.core.design import model_law
 
     traj = build_trajectory(cfg)
     return model_law(cfg, build_model(cfg), lambda n: build_reference(cfg, traj, n))

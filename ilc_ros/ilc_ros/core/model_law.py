@@ -26,7 +26,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -38,7 +37,7 @@ from ilc_ros.core.learning import LearningLaw
 from ilc_ros.core.model import RobotModel
 from ilc_ros.core.trajectory import ReferenceTable
 
-__all__ = ["Linearisation", "linearise", "ModelLaw", "error_from_feedback", "model_law"]
+__all__ = ["Linearisation", "linearise", "ModelLaw", "error_from_feedback", "pre_cutoff"]
 
 
 @dataclass
@@ -124,6 +123,11 @@ def error_from_feedback(
         vf = alpha * vf + (1.0 - alpha) * (qm - qm_prev) / T
         qm_prev = qm
     return e
+
+
+def pre_cutoff(q_cutoff: float, rate: float) -> float:
+    """Cut-off [Hz] of the model law's error estimate: twice the Q's, below Nyquist."""
+    return min(2.0 * q_cutoff, 0.45 * rate)
 
 
 class ModelLaw(LearningLaw):
@@ -213,31 +217,8 @@ class ModelLaw(LearningLaw):
         return q(tau_ilc + self.gamma * self.correction(self._pre(q)(e), lin))
 
     def _pre(self, q: QFilter) -> QFilter:
-        from ilc_ros.core.design import pre_cutoff
-
         fc = pre_cutoff(q.cutoff_hz, q.rate_hz)
         if self._pre_q is None or self._pre_q.cutoff_hz != fc:
             self._pre_q = QFilter(fc, q.rate_hz, q.order)
         return self._pre_q
 
-
-def model_law(cfg: dict[str, Any], model: RobotModel,
-              reference: Callable[[int], ReferenceTable]) -> ModelLaw:
-    """The model law of a resolved configuration (``learning``, ``controller``, ``design``).
-
-    Its Q cut-off is the design check's for the trial's reference (computed once per trial
-    length); the correction leads by half a sample plus ``design.delay``.
-    """
-    from ilc_ros.core.design import design_check  # design builds on this module
-
-    lc, c, rate = cfg["learning"], cfg["controller"], float(cfg["trial"]["rate"])
-
-    def qfilter(n: int) -> QFilter:
-        fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
-        return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
-
-    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
-                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
-                    0.5 + float(cfg["design"]["delay"]) * rate,
-                    np.asarray(lc["feedforward_limit"]),
-                    np.asarray(cfg["design"]["friction_min"]))
