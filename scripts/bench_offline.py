@@ -41,18 +41,34 @@ REPO = Path(__file__).resolve().parents[1]
 PAPER_STEPS = 11 * 20 * 1000  # trials 0..10, 20 s at 1 kHz
 
 
+class Clocks:
+    """Wall and CPU time of one stretch of code, read together.
+
+    The CPU time (this thread's) leaves out the time the scheduler gave other processes,
+    so on a shared machine its ratios are the steadier figure; on an idle one both agree.
+    """
+
+    def __enter__(self) -> Clocks:
+        self.wall, self.cpu = time.perf_counter(), time.thread_time()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.wall = time.perf_counter() - self.wall
+        self.cpu = time.thread_time() - self.cpu
+
+
 def bench_offline_loop(exp: Experiment, trials: int) -> tuple[float, float]:
-    """Steps per second of ``run_trial`` over ``trials`` trials, and the seconds taken."""
+    """Steps per second of ``run_trial`` over ``trials`` trials: (by wall, by CPU time)."""
     plant, pd = exp.make_plant(), exp.make_pd()
     memory = exp.zero_memory()
-    t0 = time.perf_counter()
-    for k in range(trials):
-        exp.run_trial(memory, k, plant, pd)
-    dt = time.perf_counter() - t0
-    return trials * exp.n_samples / dt, dt
+    with Clocks() as c:
+        for k in range(trials):
+            exp.run_trial(memory, k, plant, pd)
+    steps = trials * exp.n_samples
+    return steps / c.wall, steps / c.cpu
 
 
-def bench_aba_floor(exp: Experiment, steps: int) -> float:
+def bench_aba_floor(exp: Experiment, steps: int) -> tuple[float, float]:
     """Steps per second of a loop that only calls ``pinocchio.aba`` ``substeps`` times."""
     plant = exp.make_plant()
     model, data = plant.model.model, plant.model.data
@@ -61,14 +77,14 @@ def bench_aba_floor(exp: Experiment, steps: int) -> float:
     v = np.ascontiguousarray(exp.ref.qd[0], dtype=np.float64)
     tau = np.ascontiguousarray(exp.tau_id[0], dtype=np.float64)
     aba = pin.aba
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        for _ in range(substeps):
-            aba(model, data, q, v, tau)
-    return steps / (time.perf_counter() - t0)
+    with Clocks() as c:
+        for _ in range(steps):
+            for _ in range(substeps):
+                aba(model, data, q, v, tau)
+    return steps / c.wall, steps / c.cpu
 
 
-def bench_euler_floor(exp: Experiment, steps: int) -> float:
+def bench_euler_floor(exp: Experiment, steps: int) -> tuple[float, float]:
     """Steps per second of a bare loop of ``substeps`` x (``pinocchio.aba`` + semi-implicit
     Euler): the plant's stepping with nothing else (no friction, limits, checks, logs)."""
     plant = exp.make_plant()
@@ -78,12 +94,12 @@ def bench_euler_floor(exp: Experiment, steps: int) -> float:
     v = np.ascontiguousarray(exp.ref.qd[0], dtype=np.float64)
     tau = np.ascontiguousarray(exp.tau_id[0], dtype=np.float64)
     aba = pin.aba
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        for _ in range(substeps):
-            v = v + h * aba(model, data, q, v, tau)
-            q = q + h * v
-    return steps / (time.perf_counter() - t0)
+    with Clocks() as c:
+        for _ in range(steps):
+            for _ in range(substeps):
+                v = v + h * aba(model, data, q, v, tau)
+                q = q + h * v
+    return steps / c.wall, steps / c.cpu
 
 
 def bench_points(cfg: dict, iterations: int, duration: float, points: int) -> float:
@@ -164,15 +180,16 @@ def main(argv: list[str] | None = None) -> int:
     # The loop and its floors interleaved trial by trial, each ratio taken between
     # neighbours, so that a neighbour's load (this machine is shared) hits both alike.
     steps = max(2000, exp.n_samples)
-    rates, floors, abas, ratios = [], [], [], []
+    rates, floors, abas, ratios, cpu_ratios = [], [], [], [], []
     for _ in range(args.trials):
-        rate, _secs = bench_offline_loop(exp, 1)
-        floor = bench_euler_floor(exp, steps)
-        aba_only = bench_aba_floor(exp, steps)
+        rate, rate_cpu = bench_offline_loop(exp, 1)
+        floor, floor_cpu = bench_euler_floor(exp, steps)
+        aba_only, _ = bench_aba_floor(exp, steps)
         rates.append(rate)
         floors.append(floor)
         abas.append(aba_only)
         ratios.append(rate / floor)
+        cpu_ratios.append(rate_cpu / floor_cpu)
     rate, floor, aba_only = (float(np.median(x)) for x in (rates, floors, abas))
     print(f"offline loop (Experiment.run_trial): {rate:12,.0f} steps/s  "
           f"(median of {args.trials} trials of {args.duration:g} s; {1e6 / rate:.1f} us/step)")
@@ -183,6 +200,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"ratio offline / floor:               {float(np.median(ratios)):12.3f}  "
           f"(median of trial-by-trial ratios {' '.join(f'{r:.3f}' for r in ratios)}; "
           f"to aba alone {rate / aba_only:.3f})")
+    print(f"ratio offline / floor by CPU time:   {float(np.median(cpu_ratios)):12.3f}  "
+          f"(trials {' '.join(f'{r:.3f}' for r in cpu_ratios)}; the time the scheduler "
+          f"gave other processes left out)")
     print(f"projected paper run ({PAPER_STEPS:,} steps): {PAPER_STEPS / rate:8.1f} s wall")
     pps = bench_points(cfg, args.point_iterations, args.point_duration, args.points)
     print(f"sweep points per second, one core (trials 0..{args.point_iterations} of "
