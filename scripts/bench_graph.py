@@ -130,6 +130,60 @@ def baseline(duration: float, priority: int = 20, wait: str = "sleep") -> dict:
     return dict(stats.report(), sched=sched.split(",")[0], wait=wait)
 
 
+def wakeup(periods: int = 3000, priority: int = 20) -> list[str]:
+    """How late each way of waiting wakes for a 1 kHz deadline, in this process.
+
+    ``clock_nanosleep`` to the deadline (:func:`~ilc_ros.realtime.sleep_until`); the
+    EventsExecutor's own timed wait; the spin loop's way (the executor's wait to
+    :data:`~ilc_ros.nodes._common.WAKE_GUARD` before, then ``clock_nanosleep``); and the
+    cost of one empty zero-timeout dispatch. ``priority`` 0 is normal scheduling.
+    """
+    import numpy as np
+    import rclpy
+    from ilc_ros.nodes._common import WAKE_GUARD
+    from ilc_ros.realtime import apply_priority, sleep_until
+    from rclpy.experimental import EventsExecutor
+    from rclpy.task import Future
+
+    sched = apply_priority(priority, 60_000_000).split(",")[0]
+    rclpy.init()
+    node = rclpy.create_node("bench_wakeup")
+    ex = EventsExecutor()
+    ex.add_node(node)
+
+    def executor_wait(due: float) -> None:
+        ex.spin_until_future_complete(Future(), timeout_sec=max(due - time.perf_counter(), 0))
+
+    def spin_loop_wait(due: float) -> None:
+        if (rem := due - time.perf_counter()) > WAKE_GUARD:
+            ex.spin_until_future_complete(Future(), timeout_sec=rem - WAKE_GUARD)
+        sleep_until(due)
+
+    lines = []
+    for name, wait in (("clock_nanosleep", sleep_until), ("executor timed wait", executor_wait),
+                       ("executor, then clock_nanosleep", spin_loop_wait)):
+        late = np.empty(periods)
+        due = time.perf_counter() + 1e-3
+        for k in range(periods):
+            wait(due)
+            late[k] = time.perf_counter() - due
+            due += 1e-3
+        us = late * 1e6
+        lines.append(f"wake-up, {sched}, {name:<31}: late p50 {np.percentile(us, 50):6.1f} "
+                     f"p99 {np.percentile(us, 99):6.1f} max {us.max():7.1f} us")
+    cost = np.empty(periods)
+    for k in range(periods):
+        t0 = time.perf_counter()
+        ex.spin_until_future_complete(Future(), timeout_sec=0.0)
+        cost[k] = time.perf_counter() - t0
+    lines.append(f"empty zero-timeout dispatch, {sched}: p50 {np.percentile(cost, 50) * 1e6:.1f} "
+                 f"p99 {np.percentile(cost, 99) * 1e6:.1f} us")
+    ex.shutdown()
+    node.destroy_node()
+    rclpy.try_shutdown()
+    return lines
+
+
 def pattern(fig: dict) -> str:
     """``; PERIODIC stalls every 1.00 s`` when a timing report names a stall period."""
     p = fig.get("stall_period_s")
@@ -187,6 +241,8 @@ def main() -> int:
                     help="lockstep runs per layout and recording setting (medians printed)")
     ap.add_argument("--baseline", action="store_true",
                     help="only the bare 1 kHz loop, one trial long (JSON on stdout)")
+    ap.add_argument("--wakeup", action="store_true",
+                    help="only the wake-up latencies of the ways to wait (3,000 periods)")
     ap.add_argument("--wait", choices=("sleep", "poll"), default="sleep",
                     help="--baseline: how the bare loop waits for its tick")
     ap.add_argument("--rt-priority", type=int, default=20,
@@ -203,6 +259,9 @@ def main() -> int:
     a = ap.parse_args()
     if a.baseline:
         print(json.dumps(baseline(a.duration, a.rt_priority, a.wait)))
+        return 0
+    if a.wakeup:
+        print("\n".join(wakeup(priority=a.rt_priority)))
         return 0
     d = a.duration
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
