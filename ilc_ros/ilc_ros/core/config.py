@@ -105,6 +105,15 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                  lo=0.0),
         "monitor_patience": Key("int", 1, "consecutive tripped trials before learning "
                                 "freezes (1: at the first)", lo=1, hi=1000),
+        # Reference-update ILC (hardware.interface trajectory, position command only):
+        # q_ref = q_d + dq, dq[k+1] = Q(dq[k] + L e[k] advanced by the lead); gamma is L
+        # (or, with design identify, the fraction of the servo model's inverse DC gain).
+        "reference_design": Key("str", "identify", "reference update: L and lead from "
+                                "gamma and reference_lead (fixed), or from a servo model "
+                                "fitted to trial 0 (identify)", choices=("fixed", "identify")),
+        "reference_lead": Key("float", 0.03, "reference update: phase lead of e [s]", lo=0.0),
+        "reference_limit": Key("vec", [0.1] * 4, "reference update: bound on |dq| [rad]",
+                               lo=0.0, positive=True),
     },
     "plant": {
         "integrator": Key("str", "euler", "semi-implicit euler or rk4", choices=("euler", "rk4")),
@@ -169,6 +178,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                positive=True),
         "start_lead": Key("float", 0.3, "a trial starts this long after it is prepared [s]",
                           lo=0.0, positive=True),
+        "interface": Key("str", "effort", "effort (/effort_controller/commands per sample) "
+                         "or trajectory (one JointTrajectory per trial to a "
+                         "JointTrajectoryController)", choices=("effort", "trajectory")),
+        "trajectory_topic": Key("str", "/arm_controller/joint_trajectory",
+                                "trajectory: the JointTrajectoryController's topic"),
+        "command_interfaces": Key("names", ["position"], "trajectory: the controller's "
+                                  "command interfaces (position, or position and effort)"),
+        "run_up": Key("float", 1.0, "trajectory: the trial's trajectory starts this long "
+                      "before sample 0, from rest, into q_ref(0) with its velocity [s]",
+                      lo=0.0, positive=True),
+        "stop_time": Key("float", 1.0, "trajectory: after the trial the arm is brought to "
+                         "rest over this long (a JTC rejects a last point with velocity) [s]",
+                         lo=0.0, positive=True),
     },
     "seed": {"value": Key("int", 0, "seed of every random part (trial k uses (seed, k))")},
 }

@@ -1,0 +1,1 @@
+"""Messages <-> arrays for the ROS side of ilc_ros."""

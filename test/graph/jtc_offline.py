@@ -1,0 +1,52 @@
+"""The trajectory protocol against the stand-in JTC arm in simulated time (no ROS).
+
+The core's :class:`TrajectoryTrials` and the stand-in's :class:`JtcArm` exchange what the
+node and the controller would (trajectories, samples), on a bus clock that advances by a
+period per sample: fast and deterministic, for tests and for tuning.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.learning import MemoryBook
+from ilc_ros.core.trajectory_plan import make_learner
+from ilc_ros.core.trajectory_trial import TrajectoryTrials
+from standin_jtc import JOINTS, JtcArm, Variant
+
+
+def run_offline(cfg: dict[str, Any], variant: Variant, max_s: float = 2000.0,
+                silence: tuple[float, float] | None = None) -> tuple[list[Any], JtcArm,
+                                                                     list[Any]]:
+    """Trials 0..N; returns the trial results, the arm and every trajectory sent.
+
+    ``silence = (t0, t1)``: no /joint_states between these bus times [s] (a dead bus).
+    """
+    exp = Experiment(cfg)
+    learner = make_learner(exp)
+    book = MemoryBook(exp.make_monitor(), exp.zero_memory())
+    seq = TrajectoryTrials(exp, learner, book, int(cfg["trial"]["iterations"]))
+    arm = JtcArm(variant)
+    results, sent = [], []
+    t_ns = 1_000_000_000
+    step = arm.bus_ns
+    done = None
+    while done is None and t_ns < max_s * 1e9:
+        q, v, _ = arm.update(t_ns)
+        now = t_ns * 1e-9
+        quiet = silence is not None and silence[0] <= now < silence[1]
+        actions = [] if quiet else seq.on_sample(now, t_ns, q, v)
+        actions += seq.on_tick(now)
+        for kind, payload in actions:
+            if kind == "send":
+                sent.append(payload)
+                arm.receive(payload, JOINTS, t_ns)
+            elif kind == "trial":
+                results.append(payload)
+            elif kind == "done":
+                done = payload
+        t_ns += step
+    assert done is not None and done[0] == 0, done
+    return results, arm, sent
