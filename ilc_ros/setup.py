@@ -13,6 +13,7 @@ NODES = [
     "effort_mixer_node",
     "iteration_manager_node",
     "bag_recorder_node",
+    "trajectory_trial_node",
 ]
 
 setup(

@@ -17,6 +17,10 @@ __all__ = ["main", "NODE_CLASSES"]
 
 
 def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
+    if mode == "trajectory":  # hardware.interface trajectory: the JTC is the controller
+        from ilc_ros.nodes.bag_recorder_node import BagRecorderNode
+        from ilc_ros.nodes.trajectory_trial_node import TrajectoryTrialNode
+        return [*([BagRecorderNode] if record else []), TrajectoryTrialNode]
     from ilc_ros.nodes.effort_mixer_node import EffortMixerNode
     from ilc_ros.nodes.id_controller_node import IdControllerNode
     from ilc_ros.nodes.ilc_controller_node import IlcControllerNode
@@ -46,7 +50,8 @@ NODE_CLASSES = _classes
 def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
-    mode = "hardware" if "--hardware" in argv else "sim"
+    mode = "trajectory" if "--trajectory" in argv else \
+        "hardware" if "--hardware" in argv else "sim"
     return nodes_main(_classes(mode, "--record" in argv), argv, banner="composed graph")
 
 

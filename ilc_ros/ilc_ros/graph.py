@@ -266,6 +266,9 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
               f"{args.processes} processes, logs in {logs}", flush=True)
         procs: list[_Proc] = []
         names = [n for n in NODES if not (mode == "hardware" and n == "sim_plant_node")]
+        trajectory = mode == "hardware" and cfg["hardware"]["interface"] == "trajectory"
+        if trajectory:  # a JointTrajectoryController closes the loop: no controller nodes
+            names = ["trajectory_trial_node"]
         try:
             if record and args.processes != "composed":
                 procs.append(_Proc("bag_recorder_node", [*_exe("bag_recorder_node"),
@@ -274,6 +277,7 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
             if args.processes == "composed":
                 cmd = [sys.executable, "-m", "ilc_ros.composed",
                        *(["--hardware"] if mode == "hardware" else []),
+                       *(["--trajectory"] if trajectory else []),
                        *(["--record"] if record else []), *ros_args]
                 procs.append(_Proc("composed", cmd, env, logs / "composed.log"))
             else:

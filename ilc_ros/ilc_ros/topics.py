@@ -64,3 +64,12 @@ LATCHED_TOPICS = (REFERENCE, FEEDFORWARD, FEEDFORWARD_NEXT, TRUE_TRAJECTORY)
 #: What a trial bag holds. /ilc/effort/total (a stamped copy of the command, used only to
 #: time real-time answers) is left out: it would add a message per sample to the bag.
 RECORDED_TOPICS = tuple(t for t in TOPIC_TYPES if t != EFFORT_TOTAL)
+
+
+def trajectory_recorded(trajectory_topic: str) -> dict[str, str]:
+    """What a trial bag holds with ``hardware.interface: trajectory``: the arm's samples,
+    the trajectories sent to its controller, the reference, the memories and the events
+    (no controller nodes publish efforts or commands)."""
+    keep = (JOINT_STATES, REFERENCE, EVENTS, FEEDFORWARD, FEEDFORWARD_NEXT)
+    return {**{t: TOPIC_TYPES[t] for t in keep},
+            trajectory_topic: "trajectory_msgs/msg/JointTrajectory"}

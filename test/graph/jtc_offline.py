@@ -9,7 +9,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.learning import MemoryBook
 from ilc_ros.core.trajectory_plan import make_learner

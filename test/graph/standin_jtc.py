@@ -95,6 +95,7 @@ class JtcArm:
         self.ff = np.zeros(4)
         self.ff_table: np.ndarray | None = None
         self.ff_t = np.zeros(1, dtype=np.int64)
+        self.last_ns: int | None = None
         self.rejected: list[str] = []
         self.received = 0
 
@@ -156,6 +157,11 @@ class JtcArm:
 
     def update(self, now_ns: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """One controller-manager cycle at ``now_ns``; returns the (quantised) state read."""
+        if self.last_ns is not None and now_ns > self.last_ns:
+            # Late (this process stalled): the arm moved on under the last goal meanwhile,
+            # as a real arm does while its bus is late.
+            for _ in range(min(round((now_ns - self.last_ns) * 1e-9 / self.servo_dt), 1000)):
+                self._servo()
         q, v = self.plant.measure()
         if self.pending is not None:
             self._activate(self.pending, now_ns, q, v)
@@ -167,6 +173,7 @@ class JtcArm:
         effort = self.plant.last_effort.copy()
         for _ in range(round(self.bus_ns * 1e-9 / self.servo_dt)):
             self._servo()
+        self.last_ns = now_ns + self.bus_ns  # integrated up to here
         return q, v, effort
 
     def _profile(self) -> np.ndarray:
@@ -229,6 +236,8 @@ def _ros_main(a: argparse.Namespace, v: Variant) -> None:
             msg.name = PUBLISHED_ORDER
             msg.position, msg.velocity = q[order].tolist(), qd[order].tolist()
             msg.effort = eff[order].tolist()
+            if not rclpy.ok():  # SIGTERM/SIGINT shut the context down mid-loop
+                break
             pub.publish(msg)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass

@@ -22,7 +22,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import sosfreqz
+from scipy.signal import lfilter, sosfreqz
 
 from ilc_ros.core.checks import FloatArray, as_vector, check_finite
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
@@ -122,7 +122,13 @@ class ServoModel:
 
 def identify_servo(u: FloatArray, y: FloatArray, period: float,
                    max_delay: int = MAX_LEAD) -> ServoModel:
-    """Fit :class:`ServoModel` per joint by least squares, the dead time by search.
+    """Fit :class:`ServoModel` per joint to trial 0 by its simulation error.
+
+    For each dead time d and pole a on a grid, the reference is run through the unit-gain
+    lag and the gain b/(1-a) and offset c follow by least squares; the (d, a) whose
+    simulated output is closest to the measurement wins. An output-error fit: the
+    encoder's 1.5 mrad steps, which bias a one-step-ahead (equation-error) fit towards
+    noise, are averaged out over the trial.
 
     Parameters
     ----------
@@ -145,20 +151,22 @@ def identify_servo(u: FloatArray, y: FloatArray, period: float,
     n_s, n = uu.shape
     a, b, c, fit = (np.zeros(n) for _ in range(4))
     delay = np.zeros(n, dtype=np.int64)
+    poles = np.linspace(0.0, 0.95, 39)
     for j in range(n):
-        best: tuple[float, FloatArray, int] | None = None
+        best: tuple[float, float, float, float, int] | None = None
         for d in range(max_delay + 1):
-            i0 = max(1, d)
-            phi = np.column_stack([yy[i0 - 1:n_s - 1, j], uu[i0 - d:n_s - d, j],
-                                   np.ones(n_s - i0)])
-            theta, *_ = np.linalg.lstsq(phi, yy[i0:, j], rcond=None)
-            res = float(np.sqrt(np.mean((phi @ theta - yy[i0:, j]) ** 2)))
-            if best is None or res < best[0]:
-                best = (res, theta, d)
+            shifted = np.concatenate([np.full(d, uu[0, j]), uu[:n_s - d, j]])
+            for p in poles:
+                # unit-DC-gain lag started at rest at u[0]: x[i] = p x[i-1] + (1-p) u[i-d]
+                x = lfilter([1.0 - p], [1.0, -p], shifted - uu[0, j]) + uu[0, j]
+                phi = np.column_stack([x, np.ones(n_s)])
+                (g, off), *_ = np.linalg.lstsq(phi, yy[:, j], rcond=None)
+                res = float(np.sqrt(np.mean((phi @ np.array([g, off]) - yy[:, j]) ** 2)))
+                if best is None or res < best[0]:
+                    best = (res, float(p), float(g), float(off), d)
         assert best is not None
-        fit[j], (a[j], b[j], c[j]), delay[j] = best[0], best[1], best[2]
-        if not (abs(a[j]) < 1.0 and b[j] > 0.0):  # unstable or inverted fit: a unit servo
-            a[j], b[j], c[j] = 0.0, 1.0, 0.0
+        fit[j], a[j], g, c[j], delay[j] = best
+        b[j] = g * (1.0 - a[j])
     return ServoModel(a, b, c, delay, float(period), fit)
 
 

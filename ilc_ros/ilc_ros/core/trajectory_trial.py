@@ -85,7 +85,7 @@ class TrajectoryTrials:
         self.envelope = exp.make_envelope()
         self.watchdog = float(exp.cfg["safety"]["watchdog_timeout"])
         self.phase = "wait"
-        self.since = self.last_recv = self.last_send = 0.0
+        self.since = self.last_recv = self.last_send = self.checked = 0.0
         self.latest: tuple[int, FloatArray, FloatArray] | None = None
         self.start_ns = self.rest_ns = 0  # rest_ns: the trial's trajectory is over [ns]
         self.attempts = 0
@@ -110,9 +110,9 @@ class TrajectoryTrials:
                 return self._prepare(now)
             if t > self.hw["home_time"] + self.hw["settle_window"]:
                 err, speed = self.settle.worst(q, v)
-                return [("event", ("log", {"text": f"trial {self.k}: homing did not settle "
-                                           f"(error {err:.4f} rad, speed {speed:.4f} rad/s)"}))
-                        ] + self._home(now)
+                text = (f"trial {self.k}: homing did not settle (error {err:.4f} rad, "
+                        f"speed {speed:.4f} rad/s)")
+                return [("event", ("log", {"text": text})), *self._home(now)]
         if self.phase == "running" and ns >= self.start_ns:
             why = self.envelope.check(self._q_des(ns), q)
             if why is not None:
@@ -124,6 +124,13 @@ class TrajectoryTrials:
 
     def on_tick(self, now: float) -> list[Action]:
         """The timer [s]: the watchdog, resends and timeouts."""
+        if self.since == 0.0:  # the first tick: the clocks start now
+            self.since = self.last_recv = now
+        if now - self.checked > self.watchdog / 2:
+            # This process stalled (building a trajectory, a VM pause): samples may be
+            # queued behind the stall, so the wait starts again (the mixer's rule).
+            self.last_recv = max(self.last_recv, now)
+        self.checked = now
         silent = now - self.last_recv
         if self.phase in ("homing", "running") and silent > self.watchdog:
             why = f"/joint_states silent {1e3 * silent:.1f} ms (watchdog " \
@@ -133,9 +140,10 @@ class TrajectoryTrials:
             self.phase = "wait"  # home again once samples are back
             return [self._hold(), ("event", ("log", {"text": f"homing stopped: {why}"}))]
         if self.phase == "preparing":
-            if now - self.since > self.cfg["graph"]["ready_timeout"]:
+            limit = self.cfg["graph"]["ready_timeout"]
+            if now - self.since > limit:
                 return self._fail(f"trial {self.k}: no 'ready' from the recorder within "
-                                  f"graph.ready_timeout = {self.cfg['graph']['ready_timeout']:g} s")
+                                  f"graph.ready_timeout = {limit:g} s")
             if now - self.last_send > RESEND:
                 self.last_send = now
                 return [self._prepare_event()]
@@ -174,8 +182,10 @@ class TrajectoryTrials:
         self.settle = SettleMonitor(target, self.hw["settle_position"],
                                     self.hw["settle_velocity"], self.hw["settle_time"])
         self.phase, self.since = "homing", now
+        # Stamp 0 (start at the JTC's next update): a homing move can never be rejected
+        # as ending in the past after a stall; settling is timed from our estimate.
         return [("send", homing_points(self.exp, self.latest[1], target, self.hw["home_time"],
-                                       self.start_ns, self.learner.home_effort(memory)))]
+                                       0, self.learner.home_effort(memory)))]
 
     def _prepare_event(self) -> Action:
         return ("event", ("prepare", {"n_samples": self.exp.n_samples,
@@ -230,9 +240,9 @@ class TrajectoryTrials:
     def _end(self) -> list[Action]:
         q, v = self.grid()
         rmse, max_err, count = score(self.exp.ref.q, q)
-        if not count:
-            return self._fail(f"trial {self.k}: no samples were received")
         aborted = self.abort_reason is not None
+        if not count and not aborted:
+            return self._fail(f"trial {self.k}: no samples were received")
         decision = self.book.judge(self.k, rmse, aborted=aborted)
         extra: dict[str, Any] = {} if not aborted else {"abort_reason": self.abort_reason}
         update = None

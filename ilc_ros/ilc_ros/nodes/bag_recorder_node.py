@@ -69,6 +69,8 @@ class BagRecorderNode(IlcNode):
         self.recorded = {t: topics.TOPIC_TYPES[t] for t in topics.RECORDED_TOPICS
                          if not (t == topics.CLOCK and self.mode != "lockstep")
                          and not (t == topics.TRUE_TRAJECTORY and self.mode == "hardware")}
+        if self.mode == "hardware" and self.cfg["hardware"]["interface"] == "trajectory":
+            self.recorded = topics.trajectory_recorded(self.cfg["hardware"]["trajectory_topic"])
         self.worker = BagWriterProcess()  # writes the bags, on the other core
         self.writer: OffloadedBag | None = None
         self.trial = -1

@@ -38,6 +38,7 @@ from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.metrics import rmse
+from ilc_ros.core.reference_ilc import resample
 from ilc_ros.core.trajectory import Knots, ReferenceTable
 from ilc_ros.recording.writer import (
     BAG_METADATA,
@@ -552,6 +553,25 @@ class _Bag:
             return None
         return _matrix(items[-1 if last else 0][1], self.n_samples, self.n, topic)
 
+    def resampled(self, topic: str) -> FloatArray:
+        """Positions of a JointState topic stamped off the grid (a real arm's clock),
+        interpolated onto it as the trajectory trials score them
+        (:func:`ilc_ros.core.reference_ilc.resample`)."""
+        rows: dict[int, np.ndarray] = {}
+        for _, msg in self.msgs(topic):
+            try:
+                cols = self.grid.columns(list(msg.name), topic)
+            except BagError:
+                continue
+            pos = np.asarray(msg.position, dtype=np.float64)
+            if len(pos) == len(msg.name) and np.all(np.isfinite(pos)):
+                rows.setdefault(_stamp_ns(msg.header.stamp), pos[cols])
+        stamps = np.array(sorted(rows), dtype=np.int64)
+        gap = float(self.config.get("safety", {}).get("watchdog_timeout", 0.1))
+        return resample(stamps, np.array([rows[t] for t in stamps.tolist()]).reshape(
+            len(stamps), self.n), self.start_ns, self.period_ns, self.n_samples,
+            round(gap * 1e9))
+
     def q(self) -> tuple[FloatArray, str]:
         """The positions the RMSE is of, and their topic (see :class:`TrialRecord`)."""
         traj = self.matrix(tp.TRUE_TRAJECTORY, after_start=True, last=True)
@@ -560,6 +580,8 @@ class _Bag:
         for topic in (TRUE_JOINT_STATES, tp.JOINT_STATES):
             st = self.states(topic)
             if st is not None and self.counts.get(topic, 0) > 0:
+                if st.off_grid > int(st.seen.sum()):  # an arm's own stamps: onto the grid
+                    return self.resampled(topic), topic
                 return st.position, topic
         return np.full((self.n_samples, self.n), np.nan), tp.JOINT_STATES
 

@@ -73,12 +73,13 @@ def points_from_msg(msg: Any, joints: list[str]) -> Points:
         raise IlcValueError("trajectory: no points, or times not strictly increasing")
 
     def field(attr: str) -> np.ndarray | None:
-        rows = [np.asarray(getattr(p, attr), dtype=np.float64) for p in msg.points]
-        if all(len(r) == 0 for r in rows):
+        rows = [getattr(p, attr) for p in msg.points]
+        lens = {len(r) for r in rows}
+        if lens == {0}:
             return None
-        if any(len(r) != n for r in rows):
+        if lens != {n}:
             raise IlcValueError(f"trajectory: a point's {attr} is not {n} long")
-        return np.array(rows)[:, cols]
+        return np.array(rows, dtype=np.float64)[:, cols]
 
     q = field("positions")
     if q is None:

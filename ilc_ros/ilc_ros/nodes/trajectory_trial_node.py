@@ -1,0 +1,155 @@
+"""Trajectory trials: ilc_ros on a stock JointTrajectoryController (``hardware.interface:
+trajectory``), with no Python in the servo loop.
+
+An adapter around :class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: it feeds it
+``/joint_states``, a 10 ms timer and the recorder's answers, and turns its actions into
+messages: each trial and homing move as one ``trajectory_msgs/JointTrajectory`` on
+``hardware.trajectory_topic``, the reference and memory on ``/ilc/reference`` and
+``/ilc/feedforward`` (so a trial bag reads as in effort mode), the trial events, and the
+run directory (summary.json, memory/).
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray, String
+from trajectory_msgs.msg import JointTrajectory
+
+from ilc_ros import topics
+from ilc_ros.conversions import event_msg, feedforward_msg, parse_event, reference_msg
+from ilc_ros.core.config import SCHEMA
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.learning import MemoryBook
+from ilc_ros.core.trajectory_plan import make_learner
+from ilc_ros.core.trajectory_trial import TrajectoryTrials, TrialResult
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.summary import RunSummary, save_memory
+from ilc_ros.transport.joint_trajectory import points_msg
+
+#: What a JTC subscribes with (rclcpp::SystemDefaultsQoS: reliable, volatile).
+TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+
+class TrajectoryTrialNode(IlcNode):
+    """Runs trials 0..N through ``hardware.trajectory_topic``; writes ``manager.out_dir``."""
+
+    def __init__(self, **kwargs: object) -> None:
+        super().__init__("trajectory_trials", [s for s in SCHEMA if s != "robot"], **kwargs)
+        desc = ParameterDescriptor
+        out = self.declare_parameter("manager.out_dir", "", desc(
+            description="run directory: summary.json, memory/ (required)")).value
+        if not out:
+            raise IlcConfigError("manager.out_dir", out, "a run directory is required")
+        wait = bool(self.declare_parameter("manager.wait_recorder", False, desc(
+            description="wait for the recorder before and after each trial")).value)
+        if self.declare_parameter("manager.resume", False, desc(
+                description="not supported by trajectory trials")).value:
+            raise IlcConfigError("--resume", str(out), "trajectory trials cannot resume yet")
+        if self.mode != "hardware":
+            raise IlcConfigError("mode", self.mode, "trajectory trials run in hardware mode")
+        self.out = Path(str(out))
+        self.cfg["config_dir"] = str(Path.cwd())
+        self.exp = Experiment(self.cfg)
+        learner = make_learner(self.exp)
+        book = MemoryBook(self.exp.make_monitor(), self.exp.zero_memory())
+        iterations = int(self.cfg["trial"]["iterations"])
+        self.seq = TrajectoryTrials(self.exp, learner, book, iterations, wait_recorder=wait)
+        self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
+                                  iterations=iterations, interface="trajectory",
+                                  memory_unit=learner.unit)
+        save_memory(self.out, 0, book.memory)
+        self.guard = self.state_guard(self.exp.model)
+        self.t_wall = time.perf_counter()
+        topic = str(self.cfg["hardware"]["trajectory_topic"])
+        self.traj_pub = self.create_publisher(JointTrajectory, topic, TRAJECTORY_QOS)
+        self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
+        self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)
+        self.next_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD_NEXT,
+                                              LATCHED_QOS)
+        self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
+        self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
+        self.create_subscription(JointState, topics.JOINT_STATES, self.on_sample, STATE_QOS)
+        self.create_timer(0.01, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(f"{iterations + 1} trials of {self.exp.duration:g} s through "
+                               f"{topic} ({learner.__class__.__name__}); run directory "
+                               f"{self.out}")
+
+    def on_sample(self, msg: JointState) -> None:
+        if (state := self.admit_state(self.guard, msg)) is not None:
+            ns, q, v = state
+            self.act(self.seq.on_sample(time.monotonic(), ns, q, v))
+
+    def on_tick(self) -> None:
+        self.act(self.seq.on_tick(time.monotonic()))
+
+    def on_event(self, msg: String) -> None:
+        ev = parse_event(msg)
+        if ev.get("node") == "bag_recorder" and ev["event"] == "ready":
+            self.act(self.seq.on_ready(time.monotonic(), int(ev["trial"])))
+        elif ev["event"] == "recorded":
+            self.act(self.seq.on_recorded(time.monotonic(), int(ev["trial"])))
+
+    def act(self, actions: list[tuple[str, Any]]) -> None:
+        """Carry out the sequencer's actions, in order (a hold goes out first)."""
+        for kind, payload in actions:
+            try:
+                self._act(kind, payload)
+            except IlcError as exc:  # a trajectory that would carry a NaN is not sent
+                self.fail(f"trial {self.seq.k}: {exc}")
+
+    def _act(self, kind: str, payload: Any) -> None:
+        k = self.seq.k
+        if kind == "send":
+            self.traj_pub.publish(points_msg(payload, self.joints))
+        elif kind == "reference":
+            self.ref_pub.publish(reference_msg(self.exp.knots, self.joints, payload))
+            self.ff_pub.publish(feedforward_msg(self.seq.book.memory))
+            self.t_wall = time.perf_counter()
+        elif kind == "event":
+            name, fields = payload
+            if name == "log":
+                self.get_logger().warn(fields["text"])
+            else:
+                self.events.publish(event_msg(name, k, **fields))
+        elif kind == "trial":
+            assert isinstance(payload, TrialResult)
+            self.trial_done(payload)
+        elif kind == "done":
+            code, why = payload
+            self.fail(why) if code else self.close()
+
+    def trial_done(self, r: TrialResult) -> None:
+        """Publish and store the next memory, write the trial down."""
+        self.next_pub.publish(feedforward_msg(r.memory_next))
+        if r.index < self.seq.iterations:  # stored before the next trial plays it
+            save_memory(self.out, r.index + 1, r.memory_next)
+        self.summary.add_trial(r.index, r.rmse, r.status, max_error=r.max_error,
+                               samples=r.samples,
+                               wall_s=round(time.perf_counter() - self.t_wall, 3), **r.extra)
+        self.get_logger().info(f"trial {r.index}/{self.seq.iterations} rmse "
+                               f"{[round(x, 5) for x in r.rmse.tolist()]} rad {r.status}")
+
+    def close(self) -> None:
+        self.summary.write(finished=True)
+        self.events.publish(event_msg("shutdown", self.seq.k))
+        self.finish(0)
+
+    def fail(self, reason: str) -> None:
+        self.get_logger().fatal(reason)
+        self.summary.write(finished=False, error=reason)
+        self.events.publish(event_msg("abort", self.seq.k, reason=reason))
+        self.events.publish(event_msg("shutdown", self.seq.k))
+        self.finish(1)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run ilc_ros trajectory_trial_node``."""
+    run(TrajectoryTrialNode)
