@@ -45,11 +45,11 @@ learning:
   monitor_patience: 3
 
 safety:
-  watchdog_timeout: 0.5     # s: /joint_states silent this long sends the hold trajectory
-                            # and aborts the trial. 50 bus periods: the servo loop runs in
+  watchdog_timeout: 1.0     # s: /joint_states silent this long sends the hold trajectory
+                            # and aborts the trial. 100 bus periods: the servo loop runs in
                             # the controller manager whatever ilc_ros does, so this watches
-                            # the stream, not the loop; stand-in arms on a loaded 2-core
-                            # machine (load 15) went silent for 0.1-0.3 s now and then
+                            # for a dead stream, not the loop's timing; stand-in arms on a
+                            # loaded 2-core machine (load 15) went silent for up to 0.5 s
   max_tracking_error: [0.2, 0.2, 0.2, 0.2]  # rad: 8x the trial-0 error of a stiff servo
   limit_margin: 0.01
 

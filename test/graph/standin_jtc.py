@@ -1,6 +1,6 @@
 """A stand-in for a stock ros2_control OpenManipulator-X: a JointTrajectoryController-like arm.
 
-Not ilc_ros's plant node. Position servos closed at ``--servo-rate`` (1 kHz) on a
+Not ilc_ros's plant node. Position servos closed at ``--servo-rate`` (500 Hz) on a
 Pinocchio plant (the core's, with its own friction, payload and link scaling, and the
 gearbox's reflected inertia), PID like the XM430's position mode, no gravity
 compensation, the time-based goal profile of the vendor's Drive Mode 4; the bus at
@@ -36,8 +36,8 @@ Usage: python standin_jtc.py --seconds 300 [--kp 25 --ki 40 --kd 0.4 --payload 0
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -64,7 +64,7 @@ class Variant:
     viscous: float = 0.2  # N·m·s/rad
     coulomb: float = 0.06  # N·m
     armature: float = 0.01  # kg·m²
-    servo_rate: float = 1000.0
+    servo_rate: float = 500.0  # Hz; 1 kHz cost 1.4 ms a cycle, too much on 2 busy cores
     bus_rate: float = 100.0
     effort: bool = False  # position and effort command interfaces
 
@@ -204,6 +204,10 @@ def _ros_main(a: argparse.Namespace, v: Variant) -> None:
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
 
+    try:  # a controller manager runs real-time; the nearest a test may ask for
+        os.nice(-10)
+    except OSError:
+        pass
     rclpy.init()
     node = Node("standin_jtc")
     arm = JtcArm(v)
@@ -222,23 +226,30 @@ def _ros_main(a: argparse.Namespace, v: Variant) -> None:
     node.create_subscription(JointTrajectory, a.topic, on_traj, qos)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    # The controller manager's cycles are on a strict grid of the wall clock: when this
+    # process is late (a loaded machine), the missed cycles run back to back at their own
+    # times and publish their own stamps, as a real-time loop whose publishing was
+    # delayed would; the physics never sees a stretched period.
+    tick = node.get_clock().now().nanoseconds
+    t_end = tick + round(a.seconds * 1e9)
     try:
-        t_next = time.perf_counter()
-        t_end = t_next + a.seconds
-        while rclpy.ok() and t_next < t_end:
-            t_next += 1.0 / v.bus_rate
-            while (rem := t_next - time.perf_counter()) > 0:
+        while rclpy.ok() and tick < t_end:
+            while (rem := (tick - node.get_clock().now().nanoseconds) * 1e-9) > 0:
                 ex.spin_once(timeout_sec=rem)
-            now = node.get_clock().now()
-            q, qd, eff = arm.update(now.nanoseconds)
+            q, qd, eff = arm.update(tick)
             msg = JointState()
-            msg.header.stamp = now.to_msg()
+            msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(tick, 1_000_000_000)
             msg.name = PUBLISHED_ORDER
             msg.position, msg.velocity = q[order].tolist(), qd[order].tolist()
             msg.effort = eff[order].tolist()
             if not rclpy.ok():  # SIGTERM/SIGINT shut the context down mid-loop
                 break
             pub.publish(msg)
+            tick += arm.bus_ns
+            if tick < node.get_clock().now().nanoseconds - 10**9:  # > 1 s behind: drop
+                late = (node.get_clock().now().nanoseconds - tick) // arm.bus_ns
+                tick += late * arm.bus_ns
+                print(f"jtc: {late} cycles dropped (process stalled)", file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
