@@ -185,6 +185,10 @@ def _fig4(rows: list[TrialRow], joints: list[str], path: Path) -> None:
 
 
 def _fig_feedforward(last: TrialRecord, k_last: int, path: Path) -> None:
+    hw = last.config.get("hardware", {})
+    if hw.get("interface") == "trajectory" and "effort" not in hw.get("command_interfaces", []):
+        _fig_feedforward_reference(last, k_last, path)
+        return
     n = last.n_joints
     ff = last.feedforward_used if last.feedforward_used is not None else last.tau_ilc
     fig = Figure(figsize=(10.0, 2.2 * n + 0.8), layout="constrained")
@@ -204,6 +208,26 @@ def _fig_feedforward(last: TrialRecord, k_last: int, path: Path) -> None:
     axes[-1].set_xlabel("time t [s]")
     fig.suptitle(f"Feedforward torque of the last trial ({k_last}) against the "
                  "inverse-dynamics torque")
+    _save(fig, path)
+
+
+def _fig_feedforward_reference(last: TrialRecord, k_last: int, path: Path) -> None:
+    """A position-only trajectory run learns a reference correction dq [rad], not torque."""
+    n = last.n_joints
+    fig = Figure(figsize=(10.0, 2.2 * n + 0.8), layout="constrained")
+    axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
+    for j, ax in enumerate(axes):
+        for ff, style, label in ((last.feedforward_next, "-", f"after trial {k_last} (next)"),
+                                 (last.feedforward_used, "r-", f"played in trial {k_last}")):
+            if ff is not None:
+                ax.plot(last.t, 1e3 * ff[:, j], style, lw=1.2, label=label)
+        ax.axhline(0.0, color="0.6", lw=0.6)
+        ax.set_ylabel(f"{last.joints[j]} dq [mrad]")
+        ax.grid(alpha=0.3)
+    axes[0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=2, fontsize=9,
+                   frameon=False)
+    axes[-1].set_xlabel("time t [s]")
+    fig.suptitle(f"Learned reference correction dq (q_ref = q_d + dq) of trial {k_last}")
     _save(fig, path)
 
 

@@ -113,7 +113,9 @@ class TrajectoryTrials:
                 text = (f"trial {self.k}: homing did not settle (error {err:.4f} rad, "
                         f"speed {speed:.4f} rad/s)")
                 return [("event", ("log", {"text": text})), *self._home(now)]
-        if self.phase == "running" and ns >= self.start_ns:
+        if self.phase == "running" and ns < self.start_ns:
+            self.samples = [(ns, q, v)]  # the last before sample 0: interpolation needs it
+        elif self.phase == "running":
             why = self.envelope.check(self._q_des(ns), q)
             if why is not None:
                 return self._abort(f"envelope at t = {(ns - self.start_ns) * 1e-9:.3f} s: {why}")

@@ -1,12 +1,11 @@
-"""Trajectory trials: ilc_ros on a stock JointTrajectoryController (``hardware.interface:
-trajectory``), with no Python in the servo loop.
+"""Trajectory trials (``hardware.interface: trajectory``): ilc_ros on a stock
+JointTrajectoryController, no Python in the servo loop.
 
-An adapter around :class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: it feeds it
-``/joint_states``, a 10 ms timer and the recorder's answers, and turns its actions into
-messages: each trial and homing move as one ``trajectory_msgs/JointTrajectory`` on
-``hardware.trajectory_topic``, the reference and memory on ``/ilc/reference`` and
-``/ilc/feedforward`` (so a trial bag reads as in effort mode), the trial events, and the
-run directory (summary.json, memory/).
+Adapter of :class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: feeds it
+``/joint_states``, a 10 ms timer and the recorder's answers; sends each trial and homing
+move as one JointTrajectory on ``hardware.trajectory_topic``, the reference and memory on
+``/ilc/reference`` and ``/ilc/feedforward`` (a bag reads as in effort mode), the events,
+and writes the run directory (summary.json, memory/).
 """
 
 from __future__ import annotations
@@ -103,7 +102,7 @@ class TrajectoryTrialNode(IlcNode):
             try:
                 self._act(kind, payload)
             except IlcError as exc:  # a trajectory that would carry a NaN is not sent
-                self.fail(f"trial {self.seq.k}: {exc}")
+                self.close(f"trial {self.seq.k}: {exc}")
 
     def _act(self, kind: str, payload: Any) -> None:
         k = self.seq.k
@@ -123,8 +122,7 @@ class TrajectoryTrialNode(IlcNode):
             assert isinstance(payload, TrialResult)
             self.trial_done(payload)
         elif kind == "done":
-            code, why = payload
-            self.fail(why) if code else self.close()
+            self.close(payload[1] if payload[0] else "")
 
     def trial_done(self, r: TrialResult) -> None:
         """Publish and store the next memory, write the trial down."""
@@ -137,17 +135,14 @@ class TrajectoryTrialNode(IlcNode):
         self.get_logger().info(f"trial {r.index}/{self.seq.iterations} rmse "
                                f"{[round(x, 5) for x in r.rmse.tolist()]} rad {r.status}")
 
-    def close(self) -> None:
-        self.summary.write(finished=True)
+    def close(self, reason: str = "") -> None:
+        """Finish the run: 0, or 1 with ``reason`` (written to the summary)."""
+        if reason:
+            self.get_logger().fatal(reason)
+            self.events.publish(event_msg("abort", self.seq.k, reason=reason))
+        self.summary.write(finished=not reason, **({"error": reason} if reason else {}))
         self.events.publish(event_msg("shutdown", self.seq.k))
-        self.finish(0)
-
-    def fail(self, reason: str) -> None:
-        self.get_logger().fatal(reason)
-        self.summary.write(finished=False, error=reason)
-        self.events.publish(event_msg("abort", self.seq.k, reason=reason))
-        self.events.publish(event_msg("shutdown", self.seq.k))
-        self.finish(1)
+        self.finish(1 if reason else 0)
 
 
 def main(args: list[str] | None = None) -> None:
