@@ -63,7 +63,10 @@ hardware:
   settle_position: 0.03     # rad: a position PID without gravity compensation sags
                             # 10-20 mrad until its integral catches up
   settle_velocity: 0.05     # rad/s (2 velocity counts of the XM430)
-  start_lead: 0.2           # s: header.stamp this far ahead of the last /joint_states
+  start_lead: 0.5           # s: header.stamp this far ahead of now (the trial's message
+                            # is built beforehand; 0.2 s was too little for a process
+                            # lagging ~1 s behind its samples on a loaded machine)
+  run_up: 1.0               # s: from rest into q_ref(0) at eq. 33's starting speed
   stop_time: 1.0            # s: the trial ends at rest (the JTC rejects a moving last point)
 
 graph:

@@ -7,6 +7,7 @@ period per sample: fast and deterministic, for tests and for tuning.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from ilc_ros.core.experiment import Experiment
@@ -26,10 +27,12 @@ def run_offline(cfg: dict[str, Any], variant: Variant, max_s: float = 2000.0,
     exp = Experiment(cfg)
     learner = make_learner(exp)
     book = MemoryBook(exp.make_monitor(), exp.zero_memory())
-    seq = TrajectoryTrials(exp, learner, book, int(cfg["trial"]["iterations"]))
+    t_ns = 1_000_000_000
+    seq = TrajectoryTrials(exp, learner, book, int(cfg["trial"]["iterations"]),
+                           clock=lambda: t_ns)
     arm = JtcArm(variant)
     results, sent = [], []
-    t_ns = 1_000_000_000
+    built = None
     step = arm.bus_ns
     done = None
     while done is None and t_ns < max_s * 1e9:
@@ -39,6 +42,11 @@ def run_offline(cfg: dict[str, Any], variant: Variant, max_s: float = 2000.0,
         actions = [] if quiet else seq.on_sample(now, t_ns, q, v)
         actions += seq.on_tick(now)
         for kind, payload in actions:
+            if kind == "build":
+                built = payload
+            if kind == "stamp_send":
+                assert built is not None
+                kind, payload = "send", replace(built, start_ns=payload)
             if kind == "send":
                 sent.append(payload)
                 arm.receive(payload, JOINTS, t_ns)

@@ -246,10 +246,6 @@ def _ros_main(a: argparse.Namespace, v: Variant) -> None:
                 break
             pub.publish(msg)
             tick += arm.bus_ns
-            if tick < node.get_clock().now().nanoseconds - 10**9:  # > 1 s behind: drop
-                late = (node.get_clock().now().nanoseconds - tick) // arm.bus_ns
-                tick += late * arm.bus_ns
-                print(f"jtc: {late} cycles dropped (process stalled)", file=sys.stderr)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -15,12 +15,14 @@ once and aborts the trial; its memory plays again.
 :class:`TrajectoryTrials` is driven by three calls (a sample, a timer tick, an answer
 from the recorder) and returns what to do as ``(kind, payload)`` actions, which the node
 turns into messages: ``send`` (a :class:`~ilc_ros.core.trajectory_plan.Points`),
+``build`` (the trial's points, to be sent by ``stamp_send`` with ``header.stamp`` [ns]),
 ``reference`` (start [ns]: publish the reference and the memory), ``event`` ((kind,
 fields)), ``trial`` (a :class:`TrialResult`) and ``done`` ((exit code, reason)).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -74,12 +76,17 @@ class TrajectoryTrials:
         The first trial's index.
     wait_recorder : bool
         Wait for the recorder's ``ready`` before a trial and ``recorded`` after it.
+    clock : callable or None
+        The arm's clock now [ns] (the wall clock the controller manager stamps with); a
+        trial's start is ``hardware.start_lead`` after it (or after the latest sample,
+        whichever is later). None: the latest sample's stamp alone.
     """
 
     def __init__(self, exp: Experiment, learner: ReferenceLearner | EffortLearner,
                  book: MemoryBook, iterations: int, first: int = 0,
-                 wait_recorder: bool = False) -> None:
+                 wait_recorder: bool = False, clock: Callable[[], int] | None = None) -> None:
         self.exp, self.learner, self.book = exp, learner, book
+        self.clock = clock
         self.hw, self.cfg = exp.cfg["hardware"], exp.cfg
         self.iterations, self.k, self.wait_recorder = iterations, first, wait_recorder
         self.envelope = exp.make_envelope()
@@ -116,7 +123,8 @@ class TrajectoryTrials:
         if self.phase == "running" and ns < self.start_ns:
             self.samples = [(ns, q, v)]  # the last before sample 0: interpolation needs it
         elif self.phase == "running":
-            why = self.envelope.check(self._q_des(ns), q)
+            why = self.envelope.check(self._q_des(ns), q) \
+                if ns - self.start_ns <= self.end_ns else None  # the stop is not scored
             if why is not None:
                 return self._abort(f"envelope at t = {(ns - self.start_ns) * 1e-9:.3f} s: {why}")
             self.samples.append((ns, q, v))
@@ -195,19 +203,21 @@ class TrajectoryTrials:
 
     def _prepare(self, now: float) -> list[Action]:
         self.phase, self.since, self.last_send = "preparing", now, now
-        if not self.wait_recorder:
-            return [self._prepare_event(), *self._start(now)]
-        return [self._prepare_event()]
+        # Built now, stamped at the start: a 2,000-point message takes 70 ms to build
+        # (seconds on a loaded machine), which must not eat the start's lead.
+        out = [("build", self.learner.points(self.book.memory, 0)), self._prepare_event()]
+        return out if self.wait_recorder else [*out, *self._start(now)]
 
     def _start(self, now: float) -> list[Action]:
         assert self.latest is not None
-        self.start_ns = self.latest[0] + round((self.hw["start_lead"] + self.hw["run_up"]) * 1e9)
+        base = max(self.latest[0], self.clock() if self.clock is not None else 0)
+        self.start_ns = base + round((self.hw["start_lead"] + self.hw["run_up"]) * 1e9)
         self.samples, self.abort_reason = [], None
         self.phase, self.since = "running", now
         # Homing replaces the trial's trajectory: not before its stop is over.
         self.rest_ns = self.start_ns + self.end_ns + round(self.hw["stop_time"] * 1e9)
-        return [("reference", self.start_ns),
-                ("send", self.learner.points(self.book.memory, self.start_ns)),
+        return [("stamp_send", self.start_ns - round(self.hw["run_up"] * 1e9)),
+                ("reference", self.start_ns),
                 ("event", ("start", {"start_ns": self.start_ns,
                                      "n_samples": self.exp.n_samples,
                                      "period_ns": self.exp.period_ns}))]

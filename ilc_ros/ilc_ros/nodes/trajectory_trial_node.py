@@ -22,7 +22,7 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, feedforward_msg, parse_event, reference_msg
+from ilc_ros.conversions import event_msg, feedforward_msg, ns_time, parse_event, reference_msg
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
@@ -42,7 +42,7 @@ class TrajectoryTrialNode(IlcNode):
 
     def __init__(self, **kwargs: object) -> None:
         super().__init__("trajectory_trials", [s for s in SCHEMA if s != "robot"], **kwargs)
-        desc = ParameterDescriptor
+        desc, self.built = ParameterDescriptor, JointTrajectory()
         out = self.declare_parameter("manager.out_dir", "", desc(
             description="run directory: summary.json, memory/ (required)")).value
         if not out:
@@ -54,19 +54,17 @@ class TrajectoryTrialNode(IlcNode):
             raise IlcConfigError("--resume", str(out), "trajectory trials cannot resume yet")
         if self.mode != "hardware":
             raise IlcConfigError("mode", self.mode, "trajectory trials run in hardware mode")
-        self.out = Path(str(out))
-        self.cfg["config_dir"] = str(Path.cwd())
+        self.out, self.cfg["config_dir"] = Path(str(out)), str(Path.cwd())
         self.exp = Experiment(self.cfg)
-        learner = make_learner(self.exp)
+        learner, iterations = make_learner(self.exp), int(self.cfg["trial"]["iterations"])
         book = MemoryBook(self.exp.make_monitor(), self.exp.zero_memory())
-        iterations = int(self.cfg["trial"]["iterations"])
-        self.seq = TrajectoryTrials(self.exp, learner, book, iterations, wait_recorder=wait)
+        self.seq = TrajectoryTrials(self.exp, learner, book, iterations, wait_recorder=wait,
+                                    clock=lambda: self.get_clock().now().nanoseconds)
         self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
                                   iterations=iterations, interface="trajectory",
                                   memory_unit=learner.unit)
         save_memory(self.out, 0, book.memory)
-        self.guard = self.state_guard(self.exp.model)
-        self.t_wall = time.perf_counter()
+        self.guard, self.t_wall = self.state_guard(self.exp.model), time.perf_counter()
         topic = str(self.cfg["hardware"]["trajectory_topic"])
         self.traj_pub = self.create_publisher(JointTrajectory, topic, TRAJECTORY_QOS)
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
@@ -78,8 +76,7 @@ class TrajectoryTrialNode(IlcNode):
         self.create_subscription(JointState, topics.JOINT_STATES, self.on_sample, STATE_QOS)
         self.create_timer(0.01, self.on_tick, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f"{iterations + 1} trials of {self.exp.duration:g} s through "
-                               f"{topic} ({learner.__class__.__name__}); run directory "
-                               f"{self.out}")
+                               f"{topic} ({learner.__class__.__name__}) into {self.out}")
 
     def on_sample(self, msg: JointState) -> None:
         if (state := self.admit_state(self.guard, msg)) is not None:
@@ -105,9 +102,13 @@ class TrajectoryTrialNode(IlcNode):
                 self.close(f"trial {self.seq.k}: {exc}")
 
     def _act(self, kind: str, payload: Any) -> None:
-        k = self.seq.k
         if kind == "send":
             self.traj_pub.publish(points_msg(payload, self.joints))
+        elif kind == "build":
+            self.built = points_msg(payload, self.joints)
+        elif kind == "stamp_send":  # the prebuilt trial, stamped now
+            self.built.header.stamp = ns_time(payload)
+            self.traj_pub.publish(self.built)
         elif kind == "reference":
             self.ref_pub.publish(reference_msg(self.exp.knots, self.joints, payload))
             self.ff_pub.publish(feedforward_msg(self.seq.book.memory))
@@ -117,7 +118,7 @@ class TrajectoryTrialNode(IlcNode):
             if name == "log":
                 self.get_logger().warn(fields["text"])
             else:
-                self.events.publish(event_msg(name, k, **fields))
+                self.events.publish(event_msg(name, self.seq.k, **fields))
         elif kind == "trial":
             assert isinstance(payload, TrialResult)
             self.trial_done(payload)
@@ -129,8 +130,7 @@ class TrajectoryTrialNode(IlcNode):
         self.next_pub.publish(feedforward_msg(r.memory_next))
         if r.index < self.seq.iterations:  # stored before the next trial plays it
             save_memory(self.out, r.index + 1, r.memory_next)
-        self.summary.add_trial(r.index, r.rmse, r.status, max_error=r.max_error,
-                               samples=r.samples,
+        self.summary.add_trial(r.index, r.rmse, r.status, max_error=r.max_error, samples=r.samples,
                                wall_s=round(time.perf_counter() - self.t_wall, 3), **r.extra)
         self.get_logger().info(f"trial {r.index}/{self.seq.iterations} rmse "
                                f"{[round(x, 5) for x in r.rmse.tolist()]} rad {r.status}")

@@ -1,0 +1,61 @@
+"""The trajectory-trial protocol against the stand-in JTC arm in simulated time (no ROS).
+
+The core's sequencer and the stand-in exchange trajectories and samples directly
+(jtc_offline.py): learning, the JTC's acceptance of every trajectory, the watchdog and
+the envelope, deterministically and in seconds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import ROOT
+from ilc_ros.core.config import load_config
+from jtc_offline import run_offline
+from standin_jtc import Variant
+
+
+def config(duration: float = 6.0, iterations: int = 3, **sets: object) -> dict:
+    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml",
+                      [f"{k}={v}" for k, v in sets.items()])
+    cfg["trial"]["duration"], cfg["trial"]["iterations"] = duration, iterations
+    return cfg
+
+
+@pytest.mark.slow
+def test_learns_a_reference_correction_and_every_trajectory_is_accepted() -> None:
+    results, arm, sent = run_offline(config(), Variant())
+    assert arm.rejected == [] and arm.received == len(sent)
+    assert [p.kind for p in sent] == ["homing", "trial"] * 4
+    worst = np.array([r.rmse.max() for r in results])
+    assert worst[0] > 5e-3 and worst[2] < worst[0] / 10, worst  # 10x by trial 2
+    assert all(r.status == "learning" for r in results)
+    design = results[0].extra["design"]
+    assert max(design["rho"]) < 1 and min(design["gain"]) > 0
+    # homing goes to the run-up's start, so trial k's trajectory starts where the arm is
+    for home, trial in zip(sent[::2], sent[1::2], strict=True):
+        np.testing.assert_allclose(home.q[-1], trial.q[0], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_fixed_design_learns_too() -> None:
+    results, _, _ = run_offline(config(**{"learning.reference_design": "fixed"}), Variant())
+    worst = np.array([r.rmse.max() for r in results])
+    assert worst[-1] < worst[0] / 5, worst
+    assert results[0].extra["design"]["lead_s"] == [0.03] * 4
+
+
+def test_a_silent_bus_holds_the_arm_and_aborts_only_that_trial() -> None:
+    # trial 0 runs from about 5.2 s of bus time (homing 3 s, settling, run-up 1 s)
+    results, _, sent = run_offline(config(iterations=2), Variant(), silence=(8.0, 10.0))
+    assert results[0].status == "aborted" and "silent" in results[0].extra["abort_reason"]
+    assert sent[2].kind == "hold" and sent[2].start_ns == 0 and len(sent[2].t_ns) == 1
+    assert np.array_equal(results[0].memory_next, np.zeros_like(results[0].memory_next))
+    assert [r.status for r in results[1:]] == ["learning", "learning"]
+
+
+def test_the_envelope_aborts_with_a_hold() -> None:
+    results, _, sent = run_offline(
+        config(iterations=0, **{"safety.max_tracking_error": 0.004}), Variant())
+    assert results[0].status == "aborted" and "envelope" in results[0].extra["abort_reason"]
+    assert [p.kind for p in sent] == ["homing", "trial", "hold"]
