@@ -95,3 +95,17 @@ def test_message_round_trips_through_rclpy_and_yaml() -> None:
         points_msg(p, exp.joints)
     with pytest.raises(IlcValueError, match="no field"):
         from_yaml("header: {}\nbogus: 1\n")
+
+
+def test_the_stock_omx_configuration() -> None:
+    from pathlib import Path
+
+    from ilc_ros.core.config import load_config
+
+    cfg = load_config(Path(__file__).parents[2] / "config" / "hardware_trajectory.yaml")
+    hw = cfg["hardware"]
+    assert hw["interface"] == "trajectory" and hw["command_interfaces"] == ["position"]
+    assert hw["trajectory_topic"] == "/arm_controller/joint_trajectory"
+    assert cfg["trial"]["rate"] == 100.0  # the vendor's controller manager update_rate
+    assert cfg["robot"]["joints"] == ["joint1", "joint2", "joint3", "joint4"]
+    assert isinstance(make_learner(Experiment(cfg)), ReferenceLearner)

@@ -18,18 +18,19 @@ from standin_jtc import JOINTS, JtcArm, Variant
 
 
 def run_offline(cfg: dict[str, Any], variant: Variant, max_s: float = 2000.0,
-                silence: tuple[float, float] | None = None) -> tuple[list[Any], JtcArm,
-                                                                     list[Any]]:
+                silence: tuple[float, float] | None = None,
+                wall_offset_s: float = 0.0) -> tuple[list[Any], JtcArm, list[Any]]:
     """Trials 0..N; returns the trial results, the arm and every trajectory sent.
 
     ``silence = (t0, t1)``: no /joint_states between these bus times [s] (a dead bus).
+    ``wall_offset_s``: ilc_ros's wall clock minus the arm's (another clock base).
     """
     exp = Experiment(cfg)
     learner = make_learner(exp)
     book = MemoryBook(exp.make_monitor(), exp.zero_memory())
     t_ns = 1_000_000_000
     seq = TrajectoryTrials(exp, learner, book, int(cfg["trial"]["iterations"]),
-                           clock=lambda: t_ns)
+                           clock=lambda: t_ns + round(wall_offset_s * 1e9))
     arm = JtcArm(variant)
     results, sent = [], []
     built = None

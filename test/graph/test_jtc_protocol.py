@@ -59,3 +59,11 @@ def test_the_envelope_aborts_with_a_hold() -> None:
         config(iterations=0, **{"safety.max_tracking_error": 0.004}), Variant())
     assert results[0].status == "aborted" and "envelope" in results[0].extra["abort_reason"]
     assert [p.kind for p in sent] == ["homing", "trial", "hold"]
+
+
+def test_an_arm_on_another_clock_base_is_timed_by_its_own_stamps() -> None:
+    for offset in (-3600.0, 3600.0):  # the arm stamps with a clock an hour off ours
+        results, arm, sent = run_offline(config(duration=2.0, iterations=0), Variant(),
+                                         wall_offset_s=offset)
+        assert arm.rejected == [] and results[0].status == "learning"
+        assert results[0].rmse.max() < 0.03

@@ -47,6 +47,7 @@ Action = tuple[str, Any]
 HOMING_ATTEMPTS = 3
 RESEND = 1.0  # s between repeats of an unanswered prepare
 RECORD_TIMEOUT = 30.0  # s for the recorder to close a bag
+CLOCK_AGREE = 5.0  # s: the arm's stamps and the wall clock are one clock (see arm_now)
 
 
 @dataclass
@@ -77,9 +78,8 @@ class TrajectoryTrials:
     wait_recorder : bool
         Wait for the recorder's ``ready`` before a trial and ``recorded`` after it.
     clock : callable or None
-        The arm's clock now [ns] (the wall clock the controller manager stamps with); a
-        trial's start is ``hardware.start_lead`` after it (or after the latest sample,
-        whichever is later). None: the latest sample's stamp alone.
+        The wall clock now [ns] (what a controller manager on this host, or a synced one,
+        stamps with); see :meth:`arm_now`. None: the stamps alone.
     """
 
     def __init__(self, exp: Experiment, learner: ReferenceLearner | EffortLearner,
@@ -210,8 +210,8 @@ class TrajectoryTrials:
 
     def _start(self, now: float) -> list[Action]:
         assert self.latest is not None
-        base = max(self.latest[0], self.clock() if self.clock is not None else 0)
-        self.start_ns = base + round((self.hw["start_lead"] + self.hw["run_up"]) * 1e9)
+        self.start_ns = self.arm_now(now) + round((self.hw["start_lead"] + self.hw["run_up"])
+                                                  * 1e9)
         self.samples, self.abort_reason = [], None
         self.phase, self.since = "running", now
         # Homing replaces the trial's trajectory: not before its stop is over.
@@ -221,6 +221,15 @@ class TrajectoryTrials:
                 ("event", ("start", {"start_ns": self.start_ns,
                                      "n_samples": self.exp.n_samples,
                                      "period_ns": self.exp.period_ns}))]
+
+    def arm_now(self, now: float) -> int:
+        """The arm's clock now [ns]: the latest stamp plus the time since it came in, or
+        the wall clock when it agrees within :data:`CLOCK_AGREE` (same host or synced: it
+        also covers a sample this process took late, which the first does not)."""
+        assert self.latest is not None
+        est = self.latest[0] + round((now - self.last_recv) * 1e9)
+        wall = self.clock() if self.clock is not None else est
+        return max(wall, est) if abs(wall - est) < CLOCK_AGREE * 1e9 else est
 
     def _q_des(self, ns: int) -> FloatArray:
         """q_d at a stamp, linearly between grid samples, held after the last."""
