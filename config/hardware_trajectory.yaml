@@ -45,11 +45,13 @@ learning:
   monitor_patience: 3
 
 safety:
-  watchdog_timeout: 1.0     # s: /joint_states silent this long sends the hold trajectory
-                            # and aborts the trial. 100 bus periods: the servo loop runs in
-                            # the controller manager whatever ilc_ros does, so this watches
-                            # for a dead stream, not the loop's timing; stand-in arms on a
-                            # loaded 2-core machine (load 15) went silent for up to 0.5 s
+  watchdog_timeout: 2.0     # s: /joint_states silent this long sends the hold trajectory
+                            # and aborts the trial. The servo loop runs in the controller
+                            # manager whatever ilc_ros does, and the JTC keeps playing the
+                            # planned motion, so this watches for a dead stream, not the
+                            # loop's timing; every sample is still checked against the
+                            # envelope when it comes. A Python stand-in arm on this loaded
+                            # 2-core machine (load 15-18) went silent for 0.5-1.1 s
   max_tracking_error: [0.2, 0.2, 0.2, 0.2]  # rad: 8x the trial-0 error of a stiff servo
   limit_margin: 0.01
 

@@ -234,6 +234,7 @@ def _ros_main(a: argparse.Namespace, v: Variant) -> None:
     t_end = tick + round(a.seconds * 1e9)
     try:
         while rclpy.ok() and tick < t_end:
+            ex.spin_once(timeout_sec=0.0)  # behind or not, what has come in is taken
             while (rem := (tick - node.get_clock().now().nanoseconds) * 1e-9) > 0:
                 ex.spin_once(timeout_sec=rem)
             q, qd, eff = arm.update(tick)

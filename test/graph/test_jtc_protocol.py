@@ -45,9 +45,10 @@ def test_fixed_design_learns_too() -> None:
     assert results[0].extra["design"]["lead_s"] == [0.03] * 4
 
 
+@pytest.mark.slow
 def test_a_silent_bus_holds_the_arm_and_aborts_only_that_trial() -> None:
-    # trial 0 runs from about 5.2 s of bus time (homing 3 s, settling, run-up 1 s)
-    results, _, sent = run_offline(config(iterations=2), Variant(), silence=(8.0, 10.0))
+    # trial 0 runs from about 5.5 s of bus time (homing 3 s, settling, lead, run-up 1 s)
+    results, _, sent = run_offline(config(iterations=2), Variant(), silence=(8.0, 11.0))
     assert results[0].status == "aborted" and "silent" in results[0].extra["abort_reason"]
     assert sent[2].kind == "hold" and sent[2].start_ns == 0 and len(sent[2].t_ns) == 1
     assert np.array_equal(results[0].memory_next, np.zeros_like(results[0].memory_next))
@@ -63,7 +64,7 @@ def test_the_envelope_aborts_with_a_hold() -> None:
 
 def test_an_arm_on_another_clock_base_is_timed_by_its_own_stamps() -> None:
     for offset in (-3600.0, 3600.0):  # the arm stamps with a clock an hour off ours
-        results, arm, sent = run_offline(config(duration=2.0, iterations=0), Variant(),
+        results, arm, _ = run_offline(config(duration=2.0, iterations=0), Variant(),
                                          wall_offset_s=offset)
         assert arm.rejected == [] and results[0].status == "learning"
         assert results[0].rmse.max() < 0.03
