@@ -22,9 +22,15 @@ def main(argv: list[str] | None = None) -> int:
                     help="trial index (default: the best trial)")
     ap.add_argument("--out", type=Path, default=None, metavar="DIR",
                     help="output directory (default RUN_DIR/export)")
+    ap.add_argument("--lead-in", type=float, default=3.0, metavar="S",
+                    help="YAML: delay every point this long; the JTC moves the arm from "
+                         "where it is to the first point meanwhile (default 3 s)")
     a = ap.parse_args(argv)
     if not a.run_dir.is_dir():
         print(f"error: RUN_DIR {a.run_dir} is not a directory", file=sys.stderr)
+        return 2
+    if not a.lead_in >= 0:
+        print(f"error: --lead-in must be >= 0 s, got {a.lead_in}", file=sys.stderr)
         return 2
     if a.trial is not None and a.trial < 0:
         print(f"error: --trial must be >= 0, got {a.trial}", file=sys.stderr)
@@ -33,7 +39,7 @@ def main(argv: list[str] | None = None) -> int:
     from ilc_ros.recording.writer import BagError
 
     try:
-        y, c, topic = export_trial(a.run_dir, a.trial, a.out)
+        y, c, topic = export_trial(a.run_dir, a.trial, a.out, a.lead_in)
     except BagError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1

@@ -81,7 +81,7 @@ def test_reference_ilc_learns_through_a_jtc(variant: str, tmp_path: Path,
     assert topic == TOPIC and y.name == f"trial_{k:04d}.yaml"
     sent, joints, _ = sent_trajectory(out / "bags" / f"trial_{k:04d}")
     replay = points_from_msg(from_yaml(y.read_text()), joints)  # through rclpy's message
-    assert replay.start_ns == 0
+    assert replay.start_ns == 0 and np.array_equal(replay.t_ns, sent.t_ns + 3_000_000_000)
     for a, b in ((sent.q, replay.q), (sent.qd, replay.qd), (sent.qdd, replay.qdd)):
         assert np.array_equal(a, b)
     rows = list(csv.reader(c.open()))

@@ -3,12 +3,15 @@ written as the message's YAML (``ros2 topic pub`` takes it) and as CSV.
 
 A trajectory-interface run records, in every trial bag, the very ``JointTrajectory`` it
 sent on ``hardware.trajectory_topic``. Exported with ``header.stamp`` zero (the JTC starts
-it when it arrives), it replays that trial with no ilc_ros running::
+it when it arrives) and every point ``lead_in`` later (3 s: before the first point a JTC
+moves the arm from where it is to that point, so the replay starts with a smooth move to
+the run-up's start), it replays that trial with no ilc_ros running::
 
     ros2 topic pub --once /arm_controller/joint_trajectory \\
         trajectory_msgs/msg/JointTrajectory "$(cat trial_0004.yaml)"
 
-The CSV has one row per point: ``time_from_start_s`` and, per joint, position [rad],
+The CSV holds the points exactly as sent (times from the trajectory's stamp, no lead-in),
+one row per point: ``time_from_start_s`` and, per joint, position [rad],
 velocity [rad/s], acceleration [rad/s²] (and effort [N·m] when the points carry it).
 """
 
@@ -76,9 +79,11 @@ def csv_text(p: Points, joints: list[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def export_trial(run_dir: Path, trial: int | None = None,
-                 out_dir: Path | None = None) -> tuple[Path, Path, str]:
+def export_trial(run_dir: Path, trial: int | None = None, out_dir: Path | None = None,
+                 lead_in: float = 3.0) -> tuple[Path, Path, str]:
     """Write trial ``trial``'s trajectory (default: the best one) as YAML and CSV.
+
+    ``lead_in`` [s] delays every point of the YAML (see the module notes).
 
     Returns
     -------
@@ -99,7 +104,8 @@ def export_trial(run_dir: Path, trial: int | None = None,
     if k is None or k not in bags:
         raise BagError(f"{run_dir}: no bag for trial {k} (bags: {sorted(map(str, bags))})")
     p, joints, topic = sent_trajectory(bags[k])
-    replay = Points(0, p.t_ns, p.q, p.qd, p.qdd, p.effort, "trial")  # stamp 0: start now
+    shift = round(lead_in * 1e9)  # stamp 0: start now, after the JTC's move to point 0
+    replay = Points(0, p.t_ns + shift, p.q, p.qd, p.qdd, p.effort, "trial")
     out = Path(out_dir) if out_dir is not None else Path(run_dir) / "export"
     out.mkdir(parents=True, exist_ok=True)
     y, c = out / f"trial_{k:04d}.yaml", out / f"trial_{k:04d}.csv"

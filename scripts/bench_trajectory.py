@@ -1,0 +1,57 @@
+#!/usr/bin/env python3
+"""Learning through a JointTrajectoryController, in simulated time: the stand-in variants.
+
+    scripts/bench_trajectory.py [--duration S] [--iterations N] [--set SECTION.KEY=VALUE]
+
+Runs config/hardware_trajectory.yaml's trials against the stand-in JTC arms of
+test/graph/standin_jtc.py through the core's sequencer (test/graph/jtc_offline.py, no
+ROS), and prints each trial's RMSE and the worst joint's ratio of trial 0 to the best
+later trial, beside the encoder's floor (1.534 mrad / sqrt(12)).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "test" / "graph"))
+
+VARIANTS = {
+    "A (defaults)": {},
+    "B (stiffer, heavier, no profile)": dict(kp=40, ki=80, kd=0.8, profile_ms=0, payload=0.12,
+                                             viscous=0.35, coulomb=0.1, armature=0.02,
+                                             mass_scale=1.3),
+}
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--iterations", type=int, default=5)
+    ap.add_argument("--set", dest="sets", action="append", default=[])
+    a = ap.parse_args()
+    import numpy as np
+    from ilc_ros.core.config import load_config
+    from jtc_offline import run_offline
+    from standin_jtc import Variant
+
+    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml", a.sets)
+    cfg["trial"]["duration"], cfg["trial"]["iterations"] = a.duration, a.iterations
+    print(f"encoder floor {1.5339808 / np.sqrt(12):.3f} mrad per joint")
+    for name, kw in VARIANTS.items():
+        t0 = time.perf_counter()
+        res, arm, _ = run_offline(cfg, Variant(**kw))
+        worst = np.array([r.rmse.max() for r in res])
+        print(f"{name}: {time.perf_counter() - t0:.1f} s, {len(arm.rejected)} rejected")
+        for r in res:
+            print(f"  trial {r.index}: {np.round(r.rmse * 1e3, 2)} mrad  {r.status}")
+        print(f"  worst joint {worst[0] * 1e3:.2f} -> {worst[1:].min() * 1e3:.2f} mrad: "
+              f"{worst[0] / worst[1:].min():.1f}x; design {res[0].extra.get('design', {})}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
