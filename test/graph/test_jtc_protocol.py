@@ -68,3 +68,18 @@ def test_an_arm_on_another_clock_base_is_timed_by_its_own_stamps() -> None:
                                          wall_offset_s=offset)
         assert arm.rejected == [] and results[0].status == "learning"
         assert results[0].rmse.max() < 0.03
+
+
+def test_samples_without_velocity_are_differentiated() -> None:
+    from ilc_ros.core.experiment import Experiment
+    from ilc_ros.core.learning import MemoryBook
+    from ilc_ros.core.trajectory_plan import make_learner
+    from ilc_ros.core.trajectory_trial import TrajectoryTrials
+
+    exp = Experiment(config(duration=1.0, iterations=0))
+    seq = TrajectoryTrials(exp, make_learner(exp), MemoryBook(exp.make_monitor(),
+                                                              exp.zero_memory()), 0)
+    seq.on_sample(0.0, 10**9, np.zeros(4), None)
+    seq.on_sample(0.01, 10**9 + 10**7, np.full(4, 0.001), None)
+    assert seq.latest is not None
+    np.testing.assert_allclose(seq.latest[2], 0.1)  # rad/s from 1 mrad in 10 ms

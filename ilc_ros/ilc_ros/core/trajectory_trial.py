@@ -102,11 +102,16 @@ class TrajectoryTrials:
         self.end_ns = (exp.n_samples - 1) * exp.period_ns
 
     # -- inputs -----------------------------------------------------------------------------
-    def on_sample(self, now: float, ns: int, q: FloatArray, v: FloatArray) -> list[Action]:
-        """An admitted ``/joint_states`` sample: stamp [ns], q [rad], v [rad/s]; ``now`` [s]
-        is the receiver's monotonic clock (the watchdog's)."""
+    def on_sample(self, now: float, ns: int, q: FloatArray,
+                  v: FloatArray | None) -> list[Action]:
+        """An admitted ``/joint_states`` sample: stamp [ns], q [rad], v [rad/s] (None: the
+        arm reports none; differentiated from the last sample); ``now`` [s] is the
+        receiver's monotonic clock (the watchdog's)."""
         if self.latest is not None and ns <= self.latest[0]:
             return []  # a repeat: nothing new
+        if v is None:
+            v = np.zeros_like(q) if self.latest is None else \
+                (q - self.latest[1]) / ((ns - self.latest[0]) * 1e-9)
         self.latest, self.last_recv = (ns, q, v), now
         if self.phase == "wait" and ns >= self.rest_ns:
             return self._home(now)

@@ -79,7 +79,7 @@ class TrajectoryTrialNode(IlcNode):
                                f"{topic} ({learner.__class__.__name__}) into {self.out}")
 
     def on_sample(self, msg: JointState) -> None:
-        if (state := self.admit_state(self.guard, msg)) is not None:
+        if (state := self.admit_state(self.guard, msg, velocity=bool(msg.velocity))) is not None:
             ns, q, v = state
             self.act(self.seq.on_sample(time.monotonic(), ns, q, v))
 
