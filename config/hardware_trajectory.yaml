@@ -38,8 +38,10 @@ learning:
   reference_design: identify
   reference_lead: 0.03  # s: used with reference_design fixed (3 bus periods: the JTC's
                         # one-period look-ahead, the XM430 profile and the servo's lag)
-  reference_limit: [0.15, 0.15, 0.15, 0.15]  # rad: a correction never reshapes the motion;
-                        # ~6x the worst trial-0 error measured on the stand-in (25 mrad)
+  reference_limit: [0.3, 0.3, 0.3, 0.3]  # rad: a correction never reshapes the motion; a
+                        # soft servo without integral action (PD 12/0.3 N·m/rad, 150 g) trails
+                        # by up to 0.18 rad in trial 0 and needed more than 0.15 (stuck at
+                        # 4.9 mrad on joint3 with 0.15; 0.84 mrad with 0.3)
   monitor: rollback
   monitor_tolerance: 0.2   # relative growth; quantisation (1.5 mrad) makes small RMSEs noisy
   monitor_patience: 3
@@ -52,7 +54,8 @@ safety:
                             # loop's timing; every sample is still checked against the
                             # envelope when it comes. A Python stand-in arm on this loaded
                             # 2-core machine (load 15-18) went silent for 0.5-1.1 s
-  max_tracking_error: [0.2, 0.2, 0.2, 0.2]  # rad: 8x the trial-0 error of a stiff servo
+  max_tracking_error: [0.35, 0.35, 0.35, 0.35]  # rad: twice the 0.18 rad peak of that soft
+                        # servo in trial 0 (a stiff one peaks at 0.03-0.04 rad)
   limit_margin: 0.01
 
 hardware:
@@ -61,10 +64,12 @@ hardware:
   command_interfaces: [position]   # the vendor xacro: position only
   home_time: 3.0            # s, quintic move to q_ref(0)
   settle_window: 4.0
-  settle_time: 0.3
-  settle_position: 0.03     # rad: a position PID without gravity compensation sags
-                            # 10-20 mrad until its integral catches up
-  settle_velocity: 0.05     # rad/s (2 velocity counts of the XM430)
+  settle_time: 0.5          # s at rest: the trial's initial state is what repeats
+  settle_position: 0.1      # rad: loose on purpose. A servo without gravity compensation
+                            # sags g/kp (0.04-0.06 rad for a soft one without integral: it
+                            # never came within 0.03, and homing failed); the sag repeats,
+                            # and dq(0) takes it out of the next homing target
+  settle_velocity: 0.03     # rad/s: about one velocity count of the XM430 (0.024 rad/s)
   start_lead: 0.5           # s: header.stamp this far ahead of now (the trial's message
                             # is built beforehand; 0.2 s was too little for a process
                             # lagging ~1 s behind its samples on a loaded machine)
