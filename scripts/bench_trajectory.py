@@ -24,6 +24,8 @@ VARIANTS = {
     "B (stiffer, heavier, no profile)": dict(kp=40, ki=80, kd=0.8, profile_ms=0, payload=0.12,
                                              viscous=0.35, coulomb=0.1, armature=0.02,
                                              mass_scale=1.3),
+    "C (soft PD, no integral, 150 g, 40 ms profile)": dict(kp=12, ki=0, kd=0.3, payload=0.15,
+                                                           coulomb=0.1, profile_ms=40),
 }
 
 

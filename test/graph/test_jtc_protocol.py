@@ -38,6 +38,14 @@ def test_learns_a_reference_correction_and_every_trajectory_is_accepted() -> Non
 
 
 @pytest.mark.slow
+def test_a_soft_servo_without_integral_action_learns_its_sag_away() -> None:
+    soft = Variant(kp=12, ki=0, kd=0.3, payload=0.15, coulomb=0.1, profile_ms=40)
+    results, arm, _ = run_offline(config(duration=8.0, iterations=4), soft)
+    worst = np.array([r.rmse.max() for r in results])
+    assert arm.rejected == [] and worst[0] > 0.05 and worst[1:].min() < worst[0] / 10, worst
+
+
+@pytest.mark.slow
 def test_fixed_design_learns_too() -> None:
     results, _, _ = run_offline(config(**{"learning.reference_design": "fixed"}), Variant())
     worst = np.array([r.rmse.max() for r in results])
