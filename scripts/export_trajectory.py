@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: --trial must be >= 0, got {a.trial}", file=sys.stderr)
         return 2
     from ilc_ros.recording.export import export_trial
-    from ilc_ros.recording.writer import BagError
+    from ilc_ros.recording.layout import BagError
 
     try:
         y, c, topic = export_trial(a.run_dir, a.trial, a.out, a.lead_in)

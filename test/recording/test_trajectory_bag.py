@@ -9,7 +9,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from ilc_ros.conversions import reference_msg
 from ilc_ros.core.config import load_config
 from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.metrics import score
@@ -19,6 +18,7 @@ from ilc_ros.recording import TrialBagWriter, rmse_from_bag
 from ilc_ros.recording.export import best_trial, export_trial, sent_trajectory
 from ilc_ros.topics import trajectory_recorded
 from ilc_ros.transport.joint_trajectory import from_yaml, points_from_msg, points_msg
+from ilc_ros.transport.messages import reference_msg
 from rclpy.serialization import serialize_message
 
 from .synth import event, joint_state

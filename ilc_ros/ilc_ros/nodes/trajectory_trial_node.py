@@ -1,11 +1,7 @@
 """Trajectory trials (``hardware.interface: trajectory``): ilc_ros on a stock
-JointTrajectoryController, no Python in the servo loop.
-
-Adapter of :class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: feeds it
-``/joint_states``, a 10 ms timer and the recorder's answers; sends each trial and homing
-move as one JointTrajectory on ``hardware.trajectory_topic``, the reference and memory on
-``/ilc/reference`` and ``/ilc/feedforward`` (a bag reads as in effort mode), the events,
-and writes the run directory (summary.json, memory/).
+JointTrajectoryController, no Python in the servo loop. Adapter of the core's
+:class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: samples, a 10 ms timer and the
+recorder's answers in; trajectories, reference, memories, events and the run directory out.
 """
 
 from __future__ import annotations
@@ -22,7 +18,6 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import event_msg, feedforward_msg, ns_time, parse_event, reference_msg
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.experiment import Experiment
@@ -31,10 +26,13 @@ from ilc_ros.core.trajectory_plan import make_learner
 from ilc_ros.core.trajectory_trial import TrajectoryTrials, TrialResult
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.summary import RunSummary, save_memory
+from ilc_ros.transport import protocol as pr
 from ilc_ros.transport.joint_trajectory import points_msg
+from ilc_ros.transport.messages import feedforward_msg, ns_time, reference_msg
 
 #: What a JTC subscribes with (rclcpp::SystemDefaultsQoS: reliable, volatile).
 TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+EVENTS = {"prepare": pr.Prepare, "start": pr.Start, "end": pr.End}  # the sequencer's announcements
 
 
 class TrajectoryTrialNode(IlcNode):
@@ -87,11 +85,11 @@ class TrajectoryTrialNode(IlcNode):
         self.act(self.seq.on_tick(time.monotonic()))
 
     def on_event(self, msg: String) -> None:
-        ev = parse_event(msg)
-        if ev.get("node") == "bag_recorder" and ev["event"] == "ready":
-            self.act(self.seq.on_ready(time.monotonic(), int(ev["trial"])))
-        elif ev["event"] == "recorded":
-            self.act(self.seq.on_recorded(time.monotonic(), int(ev["trial"])))
+        ev = pr.parse_event(msg)
+        if isinstance(ev, pr.Ready) and ev.node == "bag_recorder":
+            self.act(self.seq.on_ready(time.monotonic(), ev.trial))
+        elif isinstance(ev, pr.Recorded):
+            self.act(self.seq.on_recorded(time.monotonic(), ev.trial))
 
     def act(self, actions: list[tuple[str, Any]]) -> None:
         """Carry out the sequencer's actions, in order (a hold goes out first)."""
@@ -118,7 +116,7 @@ class TrajectoryTrialNode(IlcNode):
             if name == "log":
                 self.get_logger().warn(fields["text"])
             else:
-                self.events.publish(event_msg(name, self.seq.k, **fields))
+                self.events.publish(EVENTS[name](trial=self.seq.k, **fields).to_msg())
         elif kind == "trial":
             assert isinstance(payload, TrialResult)
             self.trial_done(payload)
@@ -139,9 +137,9 @@ class TrajectoryTrialNode(IlcNode):
         """Finish the run: 0, or 1 with ``reason`` (written to the summary)."""
         if reason:
             self.get_logger().fatal(reason)
-            self.events.publish(event_msg("abort", self.seq.k, reason=reason))
+            self.events.publish(pr.Abort(trial=self.seq.k, reason=reason).to_msg())
         self.summary.write(finished=not reason, **({"error": reason} if reason else {}))
-        self.events.publish(event_msg("shutdown", self.seq.k))
+        self.events.publish(pr.Shutdown(trial=self.seq.k).to_msg())
         self.finish(1 if reason else 0)
 
 

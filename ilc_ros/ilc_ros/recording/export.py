@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 
 from ilc_ros.core.trajectory_plan import Points
-from ilc_ros.recording.reader import _Bag, list_trial_bags, trial_index_of
-from ilc_ros.recording.writer import BagError
+from ilc_ros.recording.bag import OpenBag
+from ilc_ros.recording.catalog import list_trial_bags, trial_index_of
+from ilc_ros.recording.layout import BagError
 from ilc_ros.summary import atomic_write_bytes
 
 __all__ = ["best_trial", "sent_trajectory", "csv_text", "export_trial"]
@@ -52,12 +53,12 @@ def sent_trajectory(bag: Path) -> tuple[Points, list[str], str]:
     """
     from ilc_ros.transport.joint_trajectory import points_from_msg
 
-    probe = _Bag(Path(bag), ())
+    probe = OpenBag(Path(bag), ())
     topic = str(probe.config.get("hardware", {}).get("trajectory_topic", ""))
     if not topic or probe.counts.get(topic, 0) == 0:
         raise BagError(f"{bag}: no trajectory recorded (hardware.trajectory_topic "
                        f"{topic or 'not set'}); was this a trajectory-interface run?")
-    b = _Bag(Path(bag), (topic,))
+    b = OpenBag(Path(bag), (topic,))
     trials = [m for _, m in b.msgs(topic) if len(m.points) > 1]  # a hold has one point
     if not trials:
         raise BagError(f"{bag}: {topic} holds no trial trajectory")
