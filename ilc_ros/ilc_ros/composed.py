@@ -25,8 +25,9 @@ __all__ = ["main", "NODE_CLASSES"]
 
 
 def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
-    """The node classes of ``mode`` ("hardware" leaves the plant out) in container order."""
-    graph_mode = "hardware" if mode == "hardware" else "lockstep"
+    """The node classes of ``mode`` ("hardware" leaves the plant out; "trajectory" is
+    hardware through a JointTrajectoryController: no controller nodes) in container order."""
+    graph_mode = mode if mode in ("hardware", registry.TRAJECTORY) else "lockstep"
     return [getattr(importlib.import_module(s.module), s.cls)
             for s in registry.composed_nodes(graph_mode, record)]
 
@@ -37,7 +38,8 @@ NODE_CLASSES = _classes
 def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
-    mode = "hardware" if "--hardware" in argv else "sim"
+    mode = registry.TRAJECTORY if "--trajectory" in argv else \
+        "hardware" if "--hardware" in argv else "sim"
     return nodes_main(_classes(mode, "--record" in argv), argv, banner="composed graph")
 
 

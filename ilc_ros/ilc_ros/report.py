@@ -185,6 +185,12 @@ def _fig4(rows: list[TrialRow], joints: list[str], path: Path) -> None:
 
 
 def _fig_feedforward(last: TrialRecord, k_last: int, path: Path) -> None:
+    hw = last.config.get("hardware", {})
+    if hw.get("interface") == "trajectory" and "effort" not in hw.get("command_interfaces", []):
+        from ilc_ros.report_trajectory import fig_reference_correction
+
+        _save(fig_reference_correction(last, k_last), path)
+        return
     n = last.n_joints
     ff = last.feedforward_used if last.feedforward_used is not None else last.tau_ilc
     fig = Figure(figsize=(10.0, 2.2 * n + 0.8), layout="constrained")

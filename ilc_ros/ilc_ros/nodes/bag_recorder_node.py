@@ -56,6 +56,8 @@ class BagRecorderNode(IlcNode):
         bags.mkdir(parents=True, exist_ok=True)
         self.config_yaml = yaml.safe_dump(self.cfg, sort_keys=False)
         self.recorded = recorded_topics(self.mode)
+        if self.mode == "hardware" and self.cfg["hardware"]["interface"] == "trajectory":
+            self.recorded = topics.trajectory_recorded(self.cfg["hardware"]["trajectory_topic"])
         self.latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
         self.worker = BagWriterProcess()  # writes the bags, on the other core
         self.bags = TrialBags(bags, self.recorded, self.mode == "lockstep", self.open_bag,

@@ -18,6 +18,7 @@ from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.joints import JointMap
+from ilc_ros.core.reference_ilc import resample
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import grid_index
 from ilc_ros.recording.catalog import mcap_metadata, trial_index_of
@@ -293,8 +294,27 @@ class OpenBag:
         for topic in (TRUE_JOINT_STATES, tp.JOINT_STATES):
             st = self.states(topic)
             if st is not None and self.counts.get(topic, 0) > 0:
+                if st.off_grid > int(st.seen.sum()):  # an arm's own stamps: onto the grid
+                    return self.resampled(topic), topic
                 return st.position, topic
         return np.full((self.n_samples, self.n), np.nan), tp.JOINT_STATES
+
+    def resampled(self, topic: str) -> FloatArray:
+        """Positions of a JointState topic stamped off the grid (a real arm's clock),
+        interpolated onto it as the trajectory trials score them
+        (:func:`ilc_ros.core.reference_ilc.resample`)."""
+        rows: dict[int, np.ndarray] = {}
+        for _, msg in self.msgs(topic):
+            try:
+                pos = self.grid.jmap.take(list(msg.name), msg.position, "position")
+            except IlcError:
+                continue
+            rows.setdefault(stamp_ns(msg.header.stamp), np.asarray(pos, dtype=np.float64))
+        stamps = np.array(sorted(rows), dtype=np.int64)
+        gap = float(self.config.get("safety", {}).get("watchdog_timeout", 0.1))
+        values = np.array([rows[t] for t in stamps.tolist()]).reshape(len(stamps), self.n)
+        return resample(stamps, values, self.start_ns, self.period_ns, self.n_samples,
+                        round(gap * 1e9))
 
 
 def _jazzy() -> Any:

@@ -11,11 +11,15 @@ from __future__ import annotations
 from typing import NamedTuple
 
 __all__ = ["PACKAGE", "GRAPH_MODES", "NodeSpec", "NODES", "TOOLS", "MANAGER", "RECORDER",
-           "console_scripts", "separate_nodes", "composed_nodes", "node"]
+           "TRAJECTORY", "TRAJECTORY_MANAGER", "console_scripts", "separate_nodes",
+           "composed_nodes", "node", "node_mode", "manager"]
 
 PACKAGE = "ilc_ros"
 GRAPH_MODES = ("lockstep", "realtime", "hardware")
 SIM_MODES = ("lockstep", "realtime")
+#: Not a run mode: the node set of ``--mode hardware`` with ``hardware.interface:
+#: trajectory`` (a JointTrajectoryController closes the loop; see :func:`node_mode`).
+TRAJECTORY = "trajectory"
 
 
 class NodeSpec(NamedTuple):
@@ -44,7 +48,7 @@ class NodeSpec(NamedTuple):
 #: first message), the manager last (it starts the first trial once the others answer).
 NODES: tuple[NodeSpec, ...] = (
     NodeSpec("bag_recorder_node", "ilc_ros.nodes.bag_recorder_node", "BagRecorderNode",
-             GRAPH_MODES, 5, record_only=True, realtime=False),
+             (*GRAPH_MODES, TRAJECTORY), 5, record_only=True, realtime=False),
     NodeSpec("id_controller_node", "ilc_ros.nodes.id_controller_node", "IdControllerNode",
              GRAPH_MODES, 2),
     NodeSpec("pd_controller_node", "ilc_ros.nodes.pd_controller_node", "PdControllerNode",
@@ -57,9 +61,12 @@ NODES: tuple[NodeSpec, ...] = (
              SIM_MODES, 4),
     NodeSpec("iteration_manager_node", "ilc_ros.nodes.iteration_manager_node",
              "IterationManagerNode", GRAPH_MODES, 6),
+    NodeSpec("trajectory_trial_node", "ilc_ros.nodes.trajectory_trial_node",
+             "TrajectoryTrialNode", (TRAJECTORY,), 6, realtime=False),
 )
 
 MANAGER = "iteration_manager_node"
+TRAJECTORY_MANAGER = "trajectory_trial_node"
 RECORDER = "bag_recorder_node"
 
 #: Console scripts that are not nodes: (executable, "module:function").
@@ -76,6 +83,16 @@ def node(executable: str) -> NodeSpec:
         if spec.executable == executable:
             return spec
     raise KeyError(f"no node executable {executable!r} in the registry")
+
+
+def node_mode(mode: str, interface: str) -> str:
+    """The node set of a run: ``mode``, or :data:`TRAJECTORY` for hardware through a JTC."""
+    return TRAJECTORY if mode == "hardware" and interface == "trajectory" else mode
+
+
+def manager(mode: str) -> str:
+    """The executable that runs the trials of node set ``mode``."""
+    return TRAJECTORY_MANAGER if mode == TRAJECTORY else MANAGER
 
 
 def _runs(spec: NodeSpec, mode: str, record: bool) -> bool:

@@ -111,6 +111,7 @@ class Supervisor:
 
     def start_separate(self, mode: str, record: bool, ros_args: list[str]) -> None:
         """One process per node of ``mode``, in the registry's start order."""
+        self.manager_name = registry.manager(mode)
         for spec in registry.separate_nodes(mode, record):
             self.start(spec.executable, [*executable(spec.executable), *ros_args])
 
@@ -118,6 +119,7 @@ class Supervisor:
         """Every node of ``mode`` in one process, which then counts as the manager."""
         cmd = [sys.executable, "-m", "ilc_ros.composed",
                *(["--hardware"] if mode == "hardware" else []),
+               *(["--trajectory"] if mode == registry.TRAJECTORY else []),
                *(["--record"] if record else []), *ros_args]
         self.start(COMPOSED, cmd)
         self.manager_name = COMPOSED
@@ -228,10 +230,13 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
         sup = Supervisor(env, logs, rt_priority)
         grace = 5.0
         try:
+            # hardware.interface trajectory: the trajectory node (and recorder) instead of
+            # the effort graph (docs/design.md)
+            nodes = registry.node_mode(mode, cfg["hardware"]["interface"])
             if opts.processes == "composed":
-                sup.start_composed(mode, record, ros_args)
+                sup.start_composed(nodes, record, ros_args)
             else:
-                sup.start_separate(mode, record, ros_args)
+                sup.start_separate(nodes, record, ros_args)
             return sup.watch(TrialPrinter(out, opts.quiet), lambda: summary_finished(out))
         except KeyboardInterrupt:
             print("interrupted: stopping every node", file=sys.stderr)
