@@ -13,6 +13,7 @@ NODES = [
     "effort_mixer_node",
     "iteration_manager_node",
     "bag_recorder_node",
+    "live_view_node",
 ]
 
 setup(
@@ -25,7 +26,7 @@ setup(
         (f"share/{PACKAGE}/urdf", glob("urdf/*.urdf")),
     ],
     install_requires=["setuptools", "numpy", "scipy", "pyyaml", "pin", "matplotlib",
-                      "mcap", "mcap-ros2-support", "rosbags"],
+                      "mcap", "mcap-ros2-support", "rosbags", "foxglove-sdk"],
     zip_safe=True,
     maintainer="ilc_ros developers",
     maintainer_email="ilc_ros@example.com",

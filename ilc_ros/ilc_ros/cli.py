@@ -56,6 +56,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                          "(0: normal scheduling; default 20)")
     ap.add_argument("--no-report", action="store_true", help="skip the report at the end")
     ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
+    ap.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
+                    metavar="HOST:PORT", help="graph modes: stream the run to Foxglove "
+                    "(WebSocket; default 127.0.0.1:8765); layout foxglove/ilc_ros.json")
     ap.add_argument("--force", action="store_true",
                     help="overwrite a run directory that already holds a run")
     args = ap.parse_args(argv)
@@ -97,6 +100,9 @@ def main(argv: list[str] | None = None) -> int:
             cfg["trial"]["duration"] = args.duration
         stamp = time.strftime("%Y%m%d-%H%M%S")
         out = args.out or Path("runs") / f"{cfg['name']}-{args.mode}-{stamp}"
+        from ilc_ros.live.progress import check_live
+
+        check_live(args)  # a port in use: one line, exit 2, before any node starts
         if (out / "summary.json").exists() and not args.force and args.resume is None:
             raise IlcConfigError("--out", str(out), "already holds a run (summary.json); "
                                  "choose another directory or pass --force")

@@ -16,7 +16,7 @@ from ilc_ros.nodes._common import IlcNode, nodes_main
 __all__ = ["main", "NODE_CLASSES"]
 
 
-def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
+def _classes(mode: str, record: bool = False, live: bool = False) -> list[type[IlcNode]]:
     from ilc_ros.nodes.effort_mixer_node import EffortMixerNode
     from ilc_ros.nodes.id_controller_node import IdControllerNode
     from ilc_ros.nodes.ilc_controller_node import IlcControllerNode
@@ -37,6 +37,9 @@ def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
         # take costs about 2 µs a message here.
         from ilc_ros.nodes.bag_recorder_node import BagRecorderNode
         out.append(BagRecorderNode)
+    if live:  # in this process for the recorder's reason; subscribed only while watched
+        from ilc_ros.nodes.live_view_node import LiveViewNode
+        out.append(LiveViewNode)
     return [*out, IterationManagerNode]
 
 
@@ -47,7 +50,8 @@ def main(args: list[str] | None = None) -> int:
     """Start every node of ``--mode``-appropriate graph in this process."""
     argv = sys.argv if args is None else args
     mode = "hardware" if "--hardware" in argv else "sim"
-    return nodes_main(_classes(mode, "--record" in argv), argv, banner="composed graph")
+    classes = _classes(mode, "--record" in argv, "--live" in argv)
+    return nodes_main(classes, argv, banner="composed graph")
 
 
 if __name__ == "__main__":

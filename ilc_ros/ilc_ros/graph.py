@@ -28,6 +28,7 @@ import yaml
 
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcError
+from ilc_ros.live.progress import TrialLine, live_params, progress_wanted, wants_live_node
 
 __all__ = [
     "run_graph", "write_params", "private_domain", "cleanup_shm", "finalize_bags", "GraphError",
@@ -271,15 +272,22 @@ def run_graph(cfg: dict[str, Any], out: Path, args: argparse.Namespace) -> int:
                 procs.append(_Proc("bag_recorder_node", [*_exe("bag_recorder_node"),
                                                          *ros_args], env,
                                    logs / "bag_recorder_node.log"))
+            live = wants_live_node(args)
+            if live and args.processes != "composed":
+                procs.append(_Proc("live_view_node", [*_exe("live_view_node"), *ros_args,
+                                                      *live_params(args)], env,
+                                   logs / "live_view_node.log"))
             if args.processes == "composed":
                 cmd = [sys.executable, "-m", "ilc_ros.composed",
                        *(["--hardware"] if mode == "hardware" else []),
-                       *(["--record"] if record else []), *ros_args]
+                       *(["--record"] if record else []), *(["--live"] if live else []),
+                       *ros_args, *(live_params(args) if live else [])]
                 procs.append(_Proc("composed", cmd, env, logs / "composed.log"))
             else:
                 for n in names:
                     procs.append(_Proc(n, [*_exe(n), *ros_args], env, logs / f"{n}.log"))
-            return _watch(procs, out, args.quiet)
+            line = TrialLine(out) if progress_wanted(args) else None
+            return _watch(procs, out, args.quiet, line)
         except KeyboardInterrupt:
             print("interrupted: stopping every node", file=sys.stderr)
             _stop_all(procs, 2.0)
@@ -356,16 +364,22 @@ def _finished(out: Path) -> bool:
 MANAGER_GRACE = 5.0
 
 
-def _watch(procs: list[_Proc], out: Path, quiet: bool) -> int:
+def _watch(procs: list[_Proc], out: Path, quiet: bool, line: TrialLine | None = None) -> int:
     manager = procs[-1]
     shown = 0
     while True:
+        if line is not None:
+            line.clear()  # then redrawn below the trial lines printed now
         shown = _print_progress(out, shown, quiet)
+        if line is not None and all(pr.p.poll() is None for pr in procs):
+            line.show()
         # The manager first: when it fails, the others' exits are its consequence.
         for pr in [manager, *(p for p in procs if p is not manager)]:
             rc = pr.p.poll()
             if rc is None or (pr is not manager and rc == 0 and _finished(out)):
                 continue
+            if line is not None:
+                line.clear()
             if pr is manager and rc == 0:
                 _stop_all([p for p in procs if p is not manager], 5.0)
                 _print_progress(out, shown, quiet)
