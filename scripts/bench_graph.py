@@ -18,7 +18,8 @@ tick came more than a period late, after a stall) is a sample without its comman
 time. The jitter is that of the periods between the samples published.
 
 Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
-[--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]``
+[--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3] [--live]``
+(``--live``: only the cost of the Foxglove view, see ``scripts/bench_live.py``)
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -47,11 +49,11 @@ def longest(fig: dict) -> str:
 
 
 def run(mode: str, out: Path, config: Path, duration: float, iterations: int,
-        layout: str = "composed", record: bool = False) -> dict:
+        layout: str = "composed", record: bool = False, extra: Sequence[str] = ()) -> dict:
     """One runner invocation; returns its summary.json (raises on failure)."""
     cmd = [sys.executable, str(RUNNER), "--mode", mode, "--config", str(config),
            "--duration", str(duration), "--iterations", str(iterations), "--out", str(out),
-           "--processes", layout, "--quiet", "--no-report"]
+           "--processes", layout, "--quiet", "--no-report", *extra]
     if not record:
         cmd.append("--no-record")
     t0 = time.perf_counter()
@@ -130,6 +132,9 @@ def main() -> int:
     ap.add_argument("--skip-separate", action="store_true")
     ap.add_argument("--repeat", type=int, default=3,
                     help="lockstep runs per layout and recording setting (medians printed)")
+    ap.add_argument("--live", action="store_true",
+                    help="only the cost of --live (scripts/bench_live.py): no view, no "
+                         "client, one client, per layout; real time with one client")
     ap.add_argument("--baseline", action="store_true",
                     help="only the bare 1 kHz loop, one trial long (JSON on stdout)")
     a = ap.parse_args()
@@ -140,6 +145,12 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
     print(f"bench_graph: {a.config.name}, {d:g} s trials, results under {tmp}", flush=True)
 
+    if a.live:
+        from bench_live import live_part
+
+        live_part(run, rtf, FLOORS, tmp, a.config, d, a.iterations, a.repeat,
+                  ["composed"] + ([] if a.skip_separate else ["separate"]), not a.skip_realtime)
+        return 0
     off = run("offline", tmp / "offline", a.config, d, a.iterations)
     print(f"offline                       RTF {rtf(off, d):6.2f}", flush=True)
     layouts = ["composed"] + ([] if a.skip_separate else ["separate"])

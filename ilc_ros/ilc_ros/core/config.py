@@ -156,6 +156,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "realtime_lead": Key("float", 0.5, "realtime: trial starts this long after it is "
                              "announced [s]", lo=0.0, positive=True),
     },
+    "live": {
+        "rate": Key("float", 200.0, "live view (--live): samples streamed per second of trial "
+                    "time [Hz], every (trial.rate / rate)-th; 0: every sample", lo=0.0),
+    },
     "hardware": {
         "home_time": Key("float", 3.0, "homing: quintic move to q_d(0) lasts this long [s]",
                          lo=0.0, positive=True),

@@ -1,0 +1,201 @@
+"""The live view's child process: the feed and the Foxglove server, off the graph's thread.
+
+The live-view node only takes the graph's messages (CDR, about 2 µs each) and hands them
+over in batches; this process (``python -m ilc_ros.live.worker``, no rclpy node in it)
+derives q_d, the error and the transforms, and serves them, on the other core. The
+hand-over never blocks the graph: batches wait in a bounded queue that a sender thread
+empties into the pipe, and when the child falls behind (or is gone) the oldest batches
+are dropped and counted: the view loses messages, the graph no samples.
+
+Protocol: parent -> child the spec (dict), then batches ``[(topic, cdr, received_ns)]``;
+child -> parent ``("ready", port)`` or ``("error", text)``, then ``("sources", [...])``
+whenever the set of topics its clients need changes.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from multiprocessing.connection import Connection
+from pathlib import Path
+from typing import Any
+
+from ilc_ros import topics
+from ilc_ros.core.errors import IlcConfigError, IlcError
+
+__all__ = ["FeedProcess", "serve"]
+
+#: Batches (one per take, 10 ms of lockstep) held for a child that lags: about 5 s.
+MAX_BATCHES = 500
+STARTUP_TIMEOUT = 30.0
+_STAMPED = {topics.JOINT_STATES, topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC}
+
+
+class FeedProcess:
+    """Parent side: start the child with ``spec`` and feed it batches without blocking.
+
+    ``spec`` holds ``joints``, ``urdf`` (path), ``address`` (``HOST:PORT`` or empty: no
+    server) and ``progress`` (path of the progress file or empty).
+    """
+
+    def __init__(self, spec: dict[str, Any]) -> None:
+        to_r, to_w = os.pipe()
+        from_r, from_w = os.pipe()
+        self.proc = subprocess.Popen([sys.executable, "-m", "ilc_ros.live.worker", str(to_r),
+                                      str(from_w)], pass_fds=(to_r, from_w))
+        os.close(to_r)
+        os.close(from_w)
+        self.out = Connection(to_w, readable=False)
+        self.inp = Connection(from_r, writable=False)
+        self.out.send(spec)
+        if not self.inp.poll(STARTUP_TIMEOUT):
+            self.proc.kill()
+            raise IlcError(f"the live view's process did not start in {STARTUP_TIMEOUT:g} s")
+        try:
+            kind, value = self.inp.recv()
+        except EOFError:
+            kind, value = "error", f"its process exited with code {self.proc.wait()}"
+        if kind != "ready":
+            self.proc.wait()
+            raise IlcConfigError("live.address", spec.get("address"), str(value))
+        self.port = int(value)
+        self.queue: collections.deque[list[Any] | None] = collections.deque()
+        self.cv = threading.Condition()
+        self.dropped = 0
+        self.wanted: set[str] = {topics.EVENTS}
+        self.thread = threading.Thread(target=self._send, name="live-feed", daemon=True)
+        self.thread.start()
+
+    def put(self, batch: list[Any] | None) -> None:
+        """Queue ``batch`` (None: the end); drops the oldest batch when the queue is full."""
+        with self.cv:
+            if len(self.queue) >= MAX_BATCHES and self.queue[0] is not None:
+                self.dropped += len(self.queue.popleft() or ())
+            self.queue.append(batch)
+            self.cv.notify()
+
+    def _send(self) -> None:
+        while True:
+            with self.cv:
+                while not self.queue:
+                    self.cv.wait()
+                batch = self.queue.popleft()
+            if batch is None:
+                break
+            try:
+                self.out.send(batch)  # the write releases the GIL while the pipe is full
+            except OSError:
+                self.dropped += len(batch)  # the child is gone: the view ends, not the run
+        self.out.close()
+
+    def sources(self) -> set[str]:
+        """The graph topics the child's clients need now (the last it said)."""
+        try:
+            while self.inp.poll(0):
+                kind, value = self.inp.recv()
+                if kind == "sources":
+                    self.wanted = set(value)
+        except (EOFError, OSError):
+            self.wanted = set()
+        return self.wanted
+
+    def stop(self, timeout: float = 10.0) -> None:
+        """Send what is queued, close the pipe, wait for the child."""
+        self.put(None)
+        self.thread.join(timeout)
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.inp.close()
+
+
+def serve(inp: Connection, out: Connection) -> int:
+    """Child side: run the feed and the server until the parent closes the pipe."""
+    from ilc_ros.live.feed import LiveFeed
+
+    spec = inp.recv()
+    server = None
+    try:
+        if spec["address"]:
+            from ilc_ros.live.server import LiveServer, parse_address
+
+            server = LiveServer(*parse_address(spec["address"], "live.address"))
+        feed = LiveFeed(spec["joints"], Path(spec["urdf"]),
+                        server.emit if server else _drop, server.wanted if server else _never)
+    except IlcError as exc:
+        out.send(("error", str(exc)))
+        return 2
+    out.send(("ready", server.port if server else 0))
+    progress = Path(spec["progress"]) if spec.get("progress") else None
+    last = {"statics": 0.0, "progress": 0.0}
+    said: list[str] = []
+    sent_ns = -1
+    while True:
+        try:
+            batch = inp.recv() if inp.poll(0.01) else []
+        except (EOFError, OSError):
+            break
+        for topic, data, received in batch:
+            ns = _stamp(data) if topic in _STAMPED else (feed.now_ns or received)
+            if ns is not None:
+                feed.on_message(topic, data, ns)
+        now = time.monotonic()
+        if server is not None:
+            if feed.now_ns != sent_ns:
+                sent_ns = feed.now_ns
+                server.time(sent_ns)
+            if server.rmse_subscribed:
+                server.rmse_subscribed = False
+                feed.history()
+            if now - last["statics"] >= 1.0:
+                last["statics"] = now
+                feed.statics()
+        if sorted(feed.sources()) != said:
+            said = sorted(feed.sources())
+            out.send(("sources", said))
+        if progress is not None and now - last["progress"] >= 0.2:
+            last["progress"] = now
+            _write_json(progress, {**feed.progress(), "done": False})
+    if progress is not None:
+        _write_json(progress, {**feed.progress(), "done": True})
+    if server is not None:
+        server.stop()
+    return 0
+
+
+def _stamp(data: bytes) -> int | None:
+    from ilc_ros.conversions import cdr_stamp_ns
+
+    try:
+        return cdr_stamp_ns(data)
+    except IlcError:
+        return None
+
+
+def _write_json(path: Path, doc: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    try:
+        tmp.write_text(json.dumps(doc))
+        os.replace(tmp, path)
+    except OSError:
+        pass  # the progress line is a convenience; the run goes on without it
+
+
+def _drop(channel: str, data: bytes, log_ns: int) -> None:
+    """No server: nothing is sent."""
+
+
+def _never(channel: str) -> bool:
+    return False
+
+
+if __name__ == "__main__":
+    sys.exit(serve(Connection(int(sys.argv[1]), writable=False),
+                   Connection(int(sys.argv[2]), readable=False)))
