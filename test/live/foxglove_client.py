@@ -36,7 +36,7 @@ class Client(threading.Thread):
         self.error: BaseException | None = None
         self._outbox: asyncio.Queue[bytes | str] | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._stop = False
+        self._halt = False
 
     def run(self) -> None:
         try:
@@ -52,7 +52,7 @@ class Client(threading.Thread):
         self._loop.call_soon_threadsafe(self._outbox.put_nowait, frame)
 
     def stop(self) -> None:
-        self._stop = True
+        self._halt = True
 
     def playback(self, play: bool, speed: float = 1.0, seek: int | None = None,
                  request_id: str = "r") -> None:
@@ -80,7 +80,7 @@ class Client(threading.Thread):
         sender = asyncio.create_task(self._send(ws))
         topics: dict[int, str] = {}
         try:
-            while not self._stop:
+            while not self._halt:
                 try:
                     frame = await asyncio.wait_for(ws.recv(), 0.2)
                 except TimeoutError:

@@ -105,6 +105,7 @@ class _JointStateTemplate:
         n = len(names)
         buf = bytearray(b"\x00\x01\x00\x00") + bytes(8)
         _cdr_str(buf, "")
+        buf.extend(bytes(-(len(buf) - 4) % 4))
         buf += struct.pack("<I", n)
         for name in names:
             _cdr_str(buf, name)
@@ -112,7 +113,8 @@ class _JointStateTemplate:
         for _ in range(2):
             buf.extend(bytes(-(len(buf) - 4) % 4))
             buf += struct.pack("<I", n)
-            buf.extend(bytes(-(len(buf) - 4) % 8))
+            if n:  # a sequence is aligned to 8 only when it has elements
+                buf.extend(bytes(-(len(buf) - 4) % 8))
             self.offsets.append(len(buf))
             buf.extend(bytes(8 * n))
         buf.extend(bytes(-(len(buf) - 4) % 4))
