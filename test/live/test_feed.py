@@ -111,8 +111,8 @@ def test_feed_derives_desired_error_and_figures() -> None:
     feed = LiveFeed(JOINTS, URDF, lambda c, d, t: out.append((c, d, t)))
     start, period, n = 10**9, 10**6, 50
     t = np.arange(6) * 0.01
-    knots = Knots(np.arange(6, dtype=np.int64) * 10_000_000, np.outer(t, [1, 2, 3, 4]), np.tile([1.0, 2, 3, 4], (6, 1)),
-                  np.zeros((6, 4)))
+    knots = Knots(np.arange(6, dtype=np.int64) * 10_000_000, np.outer(t, [1, 2, 3, 4]),
+                  np.tile([1.0, 2, 3, 4], (6, 1)), np.zeros((6, 4)))
     feed.on_message(topics.REFERENCE, serialize_message(reference_msg(knots, JOINTS, start)),
                     start)
     feed.on_message(topics.EVENTS, _event("prepare", 3, start_ns=start, n_samples=n,
@@ -144,3 +144,33 @@ def test_feed_makes_only_what_is_wanted() -> None:
     feed.on_message(topics.EVENTS, _event("end", 0, status="x", rmse=[1.0]), 0)
     feed.statics()
     assert out == [topics.EVENTS]
+
+
+def test_layout_is_current_and_plots_only_served_channels() -> None:
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from ilc_ros.live.feed import OUTPUTS
+
+    root = Path(__file__).resolve().parents[2]
+    res = subprocess.run([sys.executable, str(root / "scripts" / "make_layout.py"), "--check"],
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    text = (root / "foxglove" / "ilc_ros.json").read_text()
+    doc = json.loads(text)
+    used = set(re.findall(r'"(/[a-z_/]+)[.\[]', text)) | {
+        p["topic"] for p in doc["configById"]["3D!arm"]["layers"].values() if p.get("topic")}
+    assert used and used <= set(OUTPUTS), used - set(OUTPUTS)
+
+    def panels(node: object) -> set[str]:
+        if isinstance(node, str):
+            return {node}
+        assert isinstance(node, dict)
+        return panels(node["first"]) | panels(node["second"])
+
+    shown = panels(doc["layout"])
+    for tab in doc["configById"]["Tab!views"]["tabs"]:
+        shown |= panels(tab["layout"])
+    assert shown == set(doc["configById"])  # every panel placed, none missing

@@ -155,38 +155,50 @@ class RunPlayer:
         return self.now >= self.range[1] and self.pos >= len(self.msgs)
 
     def step(self, emit: Any, dt: float) -> None:
-        """Advance by ``dt`` wall seconds (times the speed) and emit what falls due."""
+        """Advance by ``dt`` wall seconds (times the speed) and emit what falls due.
+
+        The messages are collected under the lock and emitted after it: the server's
+        thread takes the lock for a client's request (:meth:`control`).
+        """
+        due: list[tuple[int, str, bytes]] = []
         with self.lock:
             if self.loaded is None:
                 self.seek(self.now)
             if self.seeked:
-                self._resend(emit)
-            if not self.playing:
-                return
-            self.now += round(dt * self.speed * 1e9)
-            while True:
-                while self.pos < len(self.msgs) and self.times[self.pos] <= self.now:
-                    t, c, d = self.msgs[self.pos]
-                    emit(c, d, t)
-                    self.pos += 1
-                if self.pos < len(self.msgs) or self.loaded is None \
-                        or self.loaded + 1 >= len(self.trials):
-                    break
-                nxt = self.trials[self.loaded + 1]  # trial after trial
-                self._load(self.loaded + 1)
-                self.pos = 0
-                if nxt.start - self.now > MAX_GAP * 1e9:
-                    self.now = nxt.start  # no waiting through the pause between trials
-                if nxt.start > self.now:
-                    break
-            if self.now >= self.range[1] and self.pos >= len(self.msgs):
-                self.now, self.playing = self.range[1], False
+                self._resend(due)
+            if self.playing:
+                self._advance(round(dt * self.speed * 1e9), due)
+        for t, c, d in due:
+            emit(c, d, t)
 
-    def _resend(self, emit: Any) -> None:
+    def _advance(self, step_ns: int, due: list[tuple[int, str, bytes]]) -> None:
+        self.now += step_ns
+        while True:
+            while self.pos < len(self.msgs) and self.times[self.pos] <= self.now:
+                due.append(self.msgs[self.pos])
+                self.pos += 1
+            if self.pos < len(self.msgs) or self.loaded is None \
+                    or self.loaded + 1 >= len(self.trials):
+                break
+            nxt = self.trials[self.loaded + 1]  # trial after trial
+            self._load(self.loaded + 1)
+            self.pos = 0
+            if nxt.start - self.now > MAX_GAP * 1e9:
+                self.now = nxt.start  # no waiting through the pause between trials
+            if nxt.start > self.now:
+                break
+        if self.now >= self.range[1] and self.pos >= len(self.msgs):
+            self.now, self.playing = self.range[1], False
+
+    def wall_sleep(self) -> float:
+        """How long the serving loop sleeps between steps [s]."""
+        return 0.01 if self.playing else 0.05
+
+    def _resend(self, due: list[tuple[int, str, bytes]]) -> None:
         """After a seek: the robot, and the figures of the trials finished by now."""
         self.seeked = False
-        emit(ROBOT_DESCRIPTION, self.description, self.now)
-        emit(TF_STATIC, cdr_tf(self.arm.static(), self.now), self.now)
+        due.append((self.now, ROBOT_DESCRIPTION, self.description))
+        due.append((self.now, TF_STATIC, cdr_tf(self.arm.static(), self.now)))
         for t, d in sorted(self.rmse.values()):
             if t < self.now:
-                emit(TRIAL_RMSE, d, self.now)
+                due.append((self.now, TRIAL_RMSE, d))
