@@ -9,6 +9,7 @@ and decodes CDR with rosbags, so nothing of ilc_ros checks itself.
 from __future__ import annotations
 
 import asyncio
+import functools
 import json
 import struct
 import threading
@@ -119,8 +120,13 @@ class Client(threading.Thread):
             await ws.send(await self._outbox.get())
 
 
-def decode(payload: bytes, ros_type: str) -> Any:
-    """CDR -> message, with rosbags' Jazzy type store (not the project's code)."""
+@functools.cache
+def _typestore() -> Any:
     from rosbags.typesys import Stores, get_typestore
 
-    return get_typestore(Stores.ROS2_JAZZY).deserialize_cdr(payload, ros_type)
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def decode(payload: bytes, ros_type: str) -> Any:
+    """CDR -> message, with rosbags' Jazzy type store (not the project's code)."""
+    return _typestore().deserialize_cdr(payload, ros_type)
