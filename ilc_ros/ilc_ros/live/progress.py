@@ -42,7 +42,8 @@ def progress_wanted(args: Any) -> bool:
 
 def live_params(args: Any) -> list[str]:
     """The live-view node's ``-p`` parameters (after ``--ros-args``)."""
-    return ["-p", f"live.address:={getattr(args, 'live', None) or ''}",
+    address = getattr(args, "live", None)  # none: the node's default, no server
+    return [*(["-p", f"live.address:={address}"] if address else []),
             "-p", f"live.progress:={'true' if progress_wanted(args) else 'false'}"]
 
 
