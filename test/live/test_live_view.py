@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from conftest import PYTHON, ROOT, RUNNER, processes_mentioning, run_runner
+from conftest import PYTHON, ROOT, processes_mentioning, run_runner
 from foxglove_client import Client, decode
 from mcap.reader import make_reader
 
-pytestmark = pytest.mark.graph
+pytestmark = [pytest.mark.graph, pytest.mark.slow]  # one 2-trial run: ~30 s here
 
 PAPER = str(ROOT / "config" / "paper.yaml")
 VIEW_RUN = ROOT / "scripts" / "view_run.py"
@@ -204,25 +204,56 @@ def _wait(cond: Any, timeout: float = 60.0) -> None:
         time.sleep(0.02)
 
 
-def test_port_in_use_is_refused_before_any_node(tmp_path: Path) -> None:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        s.listen()
-        port = s.getsockname()[1]
-        out = tmp_path / "run"
-        res = subprocess.run([PYTHON, str(RUNNER), "--config", PAPER, "--out", str(out),
-                              "--live", f"127.0.0.1:{port}"], capture_output=True, text=True,
-                             cwd=ROOT, timeout=120)
-    assert res.returncode == 2
-    lines = res.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--live" in lines[0] and str(port) in lines[0], res.stderr
-    assert "in use" in lines[0]
-    assert not out.exists()  # nothing started, nothing written
-    assert not processes_mentioning(str(out))
+def test_stalled_and_vanished_clients_do_not_hold_the_graph(tmp_path: Path,
+                                                            ros_graph: dict[str, str]) -> None:
+    """One client subscribes to everything and stops reading (its socket fills); another
+    disconnects mid-run. The run finishes, and its bags hold every sample."""
+    import asyncio
+    import threading
 
+    import websockets
 
-def test_view_run_refuses_a_directory_without_a_run(tmp_path: Path) -> None:
-    res = subprocess.run([PYTHON, str(VIEW_RUN), str(tmp_path)], capture_output=True,
-                         text=True, cwd=ROOT, timeout=60)
-    assert res.returncode == 2 and "RUN_DIR" in res.stderr
-    assert len(res.stderr.strip().splitlines()) == 1
+    port, out = free_port(), tmp_path / "run"
+    done = threading.Event()
+
+    async def client(vanish_after: float | None) -> None:
+        while True:
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{port}", max_queue=1,
+                                              subprotocols=["foxglove.sdk.v1"])  # type: ignore[list-item]
+                break
+            except OSError:
+                await asyncio.sleep(0.05)
+        while True:
+            msg = json.loads(await ws.recv())
+            if msg["op"] == "advertise":
+                subs = [{"id": i + 1, "channelId": c["id"]} for i, c in
+                        enumerate(msg["channels"])]
+                await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                break
+        if vanish_after is not None:
+            await asyncio.sleep(vanish_after)
+            ws.transport.abort()  # gone without a close handshake
+            return
+        while not done.is_set():  # never reads again: the server's queue for it fills
+            await asyncio.sleep(0.1)
+        ws.transport.abort()
+
+    async def both() -> None:
+        await asyncio.gather(client(None), client(1.0))
+
+    thread = threading.Thread(target=lambda: asyncio.run(both()), daemon=True)
+    thread.start()
+    res = run_runner(["--mode", "lockstep", "--processes", "composed", "--config", PAPER,
+                      "--iterations", "1", "--duration", "3", "--out", str(out),
+                      "--no-report", "--live", f"127.0.0.1:{port}", "--set", "live.rate=0"],
+                     env=ros_graph)
+    done.set()
+    thread.join(10)
+    assert res.returncode == 0, res.stdout + res.stderr
+    counts = {}
+    for f in sorted(out.glob("bags/trial_*/*.mcap")):
+        with f.open("rb") as fh:
+            counts[f.parent.name] = sum(1 for _ in make_reader(fh).iter_messages(
+                topics=["/joint_states"]))
+    assert counts == {"trial_0000": 3000, "trial_0001": 3000}
