@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import re
 import socket
 import statistics
 import struct
@@ -70,10 +71,43 @@ class CountingClient(threading.Thread):
                 pass
 
 
+_COST = re.compile(r"callbacks ([\d.]+) ms CPU of this thread's ([\d.]+) ms .*view process "
+                   r"([\d.nan]+) ms CPU")
+
+
+def cost(out: Path) -> tuple[float, float, float]:
+    """(callbacks, thread, child) CPU [ms] from the live-view node's closing log line."""
+    for log in ("composed.log", "live_view_node.log"):
+        path = out / "logs" / log
+        if path.exists() and (m := _COST.search(path.read_text())):
+            return float(m.group(1)), float(m.group(2)), float(m.group(3))
+    return (float("nan"),) * 3
+
+
+def cpu_figures(cpu: dict[tuple[str, str], list[tuple[float, float, float]]],
+                layout: str) -> None:
+    """The composed graph's one thread, in CPU time: what --live adds to it.
+
+    No client: the view's callbacks against the rest of the thread. A client: the whole
+    thread (the taps' extra DDS deliveries are paid in the publishers) against the rest
+    of the no-client runs' thread; the runs do the same work (lockstep, same config).
+    """
+    med = {w: tuple(statistics.median(x[i] for x in v) for i in range(3))
+           for (lay, w), v in cpu.items() if lay == layout}
+    cb, thread, _ = med["no client"]
+    rest = thread - cb
+    for what, (c, t, child) in med.items():
+        extra = (t - rest) / rest
+        print(f"live lockstep {layout:<9} --live {what}: graph thread CPU +{100 * extra:.2f} % "
+              f"(median; thread {t:.0f} ms, view callbacks {c:.0f} ms, against {rest:.0f} ms "
+              f"without); view process {child:.0f} ms CPU", flush=True)
+
+
 def live_part(run: Any, rtf: Any, floors: dict[str, float], tmp: Path, config: Path,
               duration: float, iterations: int, repeat: int, layouts: list[str],
               realtime: bool) -> None:
     """Run and print the live view's cost figures (see the module notes)."""
+    cpu: dict[tuple[str, str], list[tuple[float, float, float]]] = {}
     port = free_port()
     client = CountingClient(port)
     client.start()
@@ -91,10 +125,14 @@ def live_part(run: Any, rtf: Any, floors: dict[str, float], tmp: Path, config: P
                 before = client.frames
                 doc = run("lockstep", out, config, duration, iterations, layout, extra=extra)
                 got[what].append(rtf(doc, duration))
+                if what != "control":
+                    cpu.setdefault((layout, what), []).append(cost(out))
                 seen = f"  client got {client.frames - before} messages" \
                     if what.startswith("one") else ""
                 print(f"live lockstep {layout:<9} {what:<24} RTF {got[what][-1]:6.2f}{seen}",
                       flush=True)
+        if layout == "composed":
+            cpu_figures(cpu, layout)
         for what in VARIANTS[1:]:
             # Each run against the control of its own round: the drift cancels.
             ratios = [c / x for c, x in zip(got["control"], got[what], strict=True)]

@@ -28,7 +28,7 @@ from typing import Any
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
 
-__all__ = ["FeedProcess", "serve"]
+__all__ = ["FeedProcess", "serve", "cost_line"]
 
 #: Batches (one per take, 10 ms of lockstep) held for a child that lags: about 5 s.
 MAX_BATCHES = 500
@@ -104,16 +104,37 @@ class FeedProcess:
             self.wanted = set()
         return self.wanted
 
-    def stop(self, timeout: float = 10.0) -> None:
-        """Send what is queued, close the pipe, wait for the child."""
+    def stop(self, timeout: float = 10.0) -> float:
+        """Send what is queued, close the pipe, wait for the child; its CPU time [s]."""
         self.put(None)
         self.thread.join(timeout)
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        end = time.monotonic() + timeout
+        while True:  # reaped here, not by Popen, for its resource usage
+            pid, status, usage = os.wait4(self.proc.pid, os.WNOHANG)
+            if pid:
+                break
+            if time.monotonic() > end:
+                self.proc.kill()
+                pid, status, usage = os.wait4(self.proc.pid, 0)
+                break
+            time.sleep(0.02)
+        self.proc.returncode = os.waitstatus_to_exitcode(status)
+        cpu = usage.ru_utime + usage.ru_stime
         self.inp.close()
+        return cpu
+
+
+def cost_line(callbacks: float, thread: float, child: float, taken: int) -> str:
+    """The live-view node's closing line: its CPU cost [s] (``bench_live.py`` reads it).
+
+    In CPU time, because a loaded machine's wall time hides a 5 % cost: the node's
+    callbacks against everything else its thread did (in the composed layout, the whole
+    graph), and the child process.
+    """
+    return (f"live view cost: callbacks {1e3 * callbacks:.1f} ms CPU of this thread's "
+            f"{1e3 * thread:.1f} ms ({100 * callbacks / max(thread - callbacks, 1e-9):.2f} % "
+            f"on top of the rest); view process {1e3 * child:.1f} ms CPU; {taken} messages "
+            "taken")
 
 
 def serve(inp: Connection, out: Connection) -> int:

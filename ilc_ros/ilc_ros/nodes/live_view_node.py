@@ -29,7 +29,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.conversions import cdr_stamp_ns
 from ilc_ros.core.model import resolve_package_uri
-from ilc_ros.live.worker import FeedProcess
+from ilc_ros.live.worker import FeedProcess, cost_line
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 
 #: Period of the bulk take [s]: lockstep (one take of ~70 samples), and real time, where
@@ -70,15 +70,18 @@ class LiveViewNode(IlcNode):
         self.taps: dict[str, Any] = {}
         self.batch: list[tuple[str, bytes, int]] = []
         self.retapped = 0.0
+        self.cpu_start, self.cpu, self.taken = time.thread_time(), 0.0, 0
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS, raw=True)
         self.create_timer(DRAIN_PERIOD[self.mode], self.tick,
                           clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.retap()
 
     def destroy_node(self) -> None:
-        self.feed.stop()
+        child_cpu = self.feed.stop()
         if self.feed.dropped:
             self.get_logger().warn(f"the view lagged: {self.feed.dropped} messages not shown")
+        self.get_logger().info(cost_line(self.cpu, time.thread_time() - self.cpu_start,
+                                         child_cpu, self.taken))
         self.tap.destroy_node()
         super().destroy_node()
 
@@ -112,6 +115,7 @@ class LiveViewNode(IlcNode):
                 got.append((topic, item[0], int(item[1].get("received_timestamp") or 0)))
         if len(got) > start:
             got[start:] = sorted(got[start:], key=itemgetter(2))
+            self.taken += len(got) - start
 
     def flush(self) -> None:
         if self.batch:
@@ -119,19 +123,22 @@ class LiveViewNode(IlcNode):
             self.batch = []
 
     def on_event(self, data: bytes) -> None:
+        t0 = time.thread_time()
         self.drain()  # what came before the event is shown before it
         self.batch.append((topics.EVENTS, data, time.time_ns()))
         if b'"shutdown"' in data:
             self.flush()
             self.finish(0)
+        self.cpu += time.thread_time() - t0
 
     def tick(self) -> None:
-        now = time.monotonic()
+        t0, now = time.thread_time(), time.monotonic()
         if now - self.retapped >= RETAP:
             self.retapped = now
             self.retap()
         self.drain()
         self.flush()
+        self.cpu += time.thread_time() - t0
 
 
 def _untaken(data: bytes) -> None:
