@@ -49,7 +49,7 @@ class CountingClient(threading.Thread):
             try:
                 ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
                                               subprotocols=["foxglove.sdk.v1"])  # type: ignore[list-item]
-            except OSError:
+            except Exception:  # not up yet, or going down between runs
                 await asyncio.sleep(0.1)
                 continue
             topics: dict[int, str] = {}

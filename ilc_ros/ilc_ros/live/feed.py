@@ -215,11 +215,12 @@ class LiveFeed:
         except (ValueError, KeyError, TypeError, struct.error):
             return
         if kind in ("prepare", "start") and not ev.get("homing") and "n_samples" in ev:
-            if k != self.trial:
-                self.sum_sq[:] = 0.0
+            start = int(ev.get("start_ns", 0))
+            if (k, start) != (self.trial, self.start_ns):  # a new trial (or, on an arm,
+                self.sum_sq[:] = 0.0  # the trial after its homing move, same index)
                 self.count = self.index = 0
                 self.abort_reason = None
-            self.trial, self.start_ns = k, int(ev.get("start_ns", 0))
+            self.trial, self.start_ns = k, start
             self.n_samples, self.period_ns = int(ev["n_samples"]), int(ev["period_ns"])
             self.table, self.next_tf = None, 0
         elif kind == "abort" and k == self.trial:

@@ -14,6 +14,7 @@ import bisect
 import json
 import re
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -98,6 +99,7 @@ class RunPlayer:
         self.msgs: list[tuple[int, str, bytes]] = []
         self.pos = 0
         self.seeked = True  # the statics and the RMSE history go out first
+        self.statics_sent = 0.0
         # Per trial, from summary.json at its bag's end: a seek shows every earlier one.
         by_index = {t.index: t for t in spans}
         self.rmse = {int(t["index"]): (by_index[int(t["index"])].end, rmse_message(
@@ -166,6 +168,8 @@ class RunPlayer:
                 self.seek(self.now)
             if self.seeked:
                 self._resend(due)
+            elif time.monotonic() - self.statics_sent > 1.0:  # for clients that came later
+                self._statics(due)
             if self.playing:
                 self._advance(round(dt * self.speed * 1e9), due)
         for t, c, d in due:
@@ -197,8 +201,12 @@ class RunPlayer:
     def _resend(self, due: list[tuple[int, str, bytes]]) -> None:
         """After a seek: the robot, and the figures of the trials finished by now."""
         self.seeked = False
-        due.append((self.now, ROBOT_DESCRIPTION, self.description))
-        due.append((self.now, TF_STATIC, cdr_tf(self.arm.static(), self.now)))
+        self._statics(due)
         for t, d in sorted(self.rmse.values()):
             if t < self.now:
                 due.append((self.now, TRIAL_RMSE, d))
+
+    def _statics(self, due: list[tuple[int, str, bytes]]) -> None:
+        self.statics_sent = time.monotonic()
+        due.append((self.now, ROBOT_DESCRIPTION, self.description))
+        due.append((self.now, TF_STATIC, cdr_tf(self.arm.static(), self.now)))

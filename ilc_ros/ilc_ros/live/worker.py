@@ -141,6 +141,10 @@ def serve(inp: Connection, out: Connection) -> int:
     """Child side: run the feed and the server until the parent closes the pipe."""
     from ilc_ros.live.feed import LiveFeed
 
+    try:  # a real-time graph's SCHED_FIFO is inherited: the view must not compete with it
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        pass
     spec = inp.recv()
     server = None
     try:
@@ -157,14 +161,20 @@ def serve(inp: Connection, out: Connection) -> int:
     progress = Path(spec["progress"]) if spec.get("progress") else None
     last = {"statics": 0.0, "progress": 0.0}
     said: list[str] = []
-    sent_ns = -1
+    sent_ns, announced = -1, 0
     while True:
         try:
             batch = inp.recv() if inp.poll(0.01) else []
         except (EOFError, OSError):
             break
         for topic, data, received in batch:
-            ns = _stamp(data) if topic in _STAMPED else (feed.now_ns or received)
+            if topic in _STAMPED:
+                ns = _stamp(data)
+            elif feed.now_ns:
+                ns = feed.now_ns
+            else:  # before the first sample: the trial start announced, on its clock
+                announced = _first(data, announced)
+                ns = announced or received
             if ns is not None:
                 feed.on_message(topic, data, ns)
         now = time.monotonic()
@@ -198,6 +208,17 @@ def _stamp(data: bytes) -> int | None:
         return cdr_stamp_ns(data)
     except IlcError:
         return None
+
+
+def _first(data: bytes, known: int) -> int:
+    """The trial start [ns] an event announces (the experiment's clock: simulated in
+    lockstep), else ``known``."""
+    if data.find(b'"start_ns"') < 0:
+        return known
+    try:
+        return int(json.loads(data[8:].rstrip(b"\x00").decode())["start_ns"])
+    except (ValueError, KeyError, TypeError):
+        return known
 
 
 def _write_json(path: Path, doc: dict[str, Any]) -> None:
