@@ -73,7 +73,7 @@ class Client(threading.Thread):
                 ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", max_size=None,
                                               subprotocols=[SUBPROTOCOL])  # type: ignore[list-item]
                 break
-            except OSError:
+            except (OSError, websockets.InvalidHandshake):  # not listening yet
                 if time.monotonic() > end:
                     raise
                 await asyncio.sleep(0.05)
