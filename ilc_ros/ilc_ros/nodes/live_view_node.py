@@ -1,15 +1,12 @@
 """Live view: the running graph, streamed to Foxglove (``run_experiment.py --live``).
 
 This node only takes the graph's messages raw (CDR) and hands them in batches to
-:class:`ilc_ros.live.worker.FeedProcess`, whose child process derives q_d, the tracking
-error and the arm's transforms and serves them (foxglove-sdk), on the other core. A
-per-sample topic is subscribed only while a client takes a channel made from it: with
-no client the node holds the events and the reference only, and the graph's publishers
-have no extra reader. The subscriptions live on a tap node no executor spins; a steady
-timer takes what has queued, in bulk, in the order received (as the recorder does).
-
-With ``live.progress`` the child also writes the running trial's progress (sample k of
-N, RMSE so far) to ``<manager.out_dir>/logs/progress.json`` for the runner's line.
+:class:`ilc_ros.live.worker.FeedProcess`, whose child process derives and serves the
+view (foxglove-sdk), on the other core. A per-sample topic is subscribed (best effort)
+only while a client takes a channel made from it; the subscriptions live on a tap node
+no executor spins, and a steady timer takes what has queued, in bulk, in the order
+received (as the recorder does). With ``live.progress`` the child also writes the
+running trial's progress to ``<manager.out_dir>/logs/progress.json`` (the runner's line).
 """
 
 from __future__ import annotations
@@ -22,6 +19,7 @@ from typing import Any
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
 from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
@@ -30,7 +28,7 @@ from ilc_ros import topics
 from ilc_ros.conversions import cdr_stamp_ns
 from ilc_ros.core.model import resolve_package_uri
 from ilc_ros.live.worker import FeedProcess, cost_line
-from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run
 
 #: Period of the bulk take [s]: lockstep (one take of ~70 samples), and real time, where
 #: the take shares the plant's thread in the composed layout and must stay short.
@@ -38,6 +36,11 @@ DRAIN_PERIOD = {"lockstep": 0.01, "realtime": 0.002, "hardware": 0.002}
 #: How often [s] the subscriptions follow what the clients take.
 RETAP = 0.1
 _STAMPED = {topics.JOINT_STATES, topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC}
+#: The samples best effort: the writers keep no history and await no acknowledgement for
+#: the view (a reliable reader made every publish pay for it), and what the view cannot
+#: take in time it loses, not the graph. 500 deep: 5 takes' worth in lockstep.
+VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
+                      reliability=ReliabilityPolicy.BEST_EFFORT)
 _TYPES = {topics.REFERENCE: JointTrajectory, topics.COMMANDS: Float64MultiArray}
 
 
@@ -49,11 +52,9 @@ class LiveViewNode(IlcNode):
         p = self.declare_parameter
         address = str(p("live.address", "", ParameterDescriptor(
             description="HOST:PORT of the Foxglove server; empty: none")).value)
-        progress = bool(p("live.progress", False, ParameterDescriptor(
+        self.progress = progress = bool(p("live.progress", False, ParameterDescriptor(
             description="write logs/progress.json for the runner's line")).value)
-        out = str(p("manager.out_dir", "", ParameterDescriptor(
-            description="run directory (for logs/progress.json)")).value)
-        self.progress = progress
+        out = str(p("manager.out_dir", "", ParameterDescriptor(description="run directory")).value)
         # Every k-th sample (on the stamp grid, so all streams keep the same samples): a
         # plot needs no 1 kHz, and each message costs the view's process and the client.
         rate, live_rate = self.cfg["trial"]["rate"], self.cfg["live"]["rate"]
@@ -64,8 +65,7 @@ class LiveViewNode(IlcNode):
             "urdf": str(resolve_package_uri(self.cfg["robot"]["urdf"])),
             "progress": str(Path(out) / "logs" / "progress.json") if progress and out else ""})
         if address:
-            self.get_logger().info(f"Foxglove server on ws://{address} "
-                                   f"(port {self.feed.port})")
+            self.get_logger().info(f"Foxglove server on ws://{address} (port {self.feed.port})")
         self.tap = Node(f"{self.get_name()}_tap", context=self.context)
         self.taps: dict[str, Any] = {}
         self.batch: list[tuple[str, bytes, int]] = []
@@ -91,7 +91,7 @@ class LiveViewNode(IlcNode):
         if self.progress:
             need.add(topics.JOINT_STATES)
         for topic in need - set(self.taps):
-            qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else STATE_QOS
+            qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else VIEW_QOS
             self.taps[topic] = self.tap.create_subscription(
                 _TYPES.get(topic, JointState), topic, _untaken, qos, raw=True)
         for topic in set(self.taps) - need:
