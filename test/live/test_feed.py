@@ -103,8 +103,9 @@ def _event(kind: str, k: int, **fields: object) -> bytes:
 
 
 def test_feed_derives_desired_error_and_figures() -> None:
-    from ilc_ros.conversions import JointStateWriter, reference_msg
     from ilc_ros.core.trajectory import Knots
+    from ilc_ros.transport.cdr import JointStateWriter
+    from ilc_ros.transport.messages import reference_msg
     from rclpy.serialization import serialize_message
 
     out: list[tuple[str, bytes, int]] = []

@@ -26,10 +26,12 @@ from typing import Any
 import numpy as np
 
 from ilc_ros import topics
-from ilc_ros.conversions import JointMap, parse_joint_state, reference_table
 from ilc_ros.core.errors import IlcError
+from ilc_ros.core.joints import JointMap
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.live.arm import ArmKinematics, Quat, display_urdf
+from ilc_ros.transport.cdr import parse_joint_state
+from ilc_ros.transport.messages import reference_table
 
 __all__ = ["LiveFeed", "OUTPUTS", "DESIRED", "ERROR", "TRIAL_RMSE", "TF", "TF_STATIC",
            "ROBOT_DESCRIPTION", "RMSE_SCHEMA", "rmse_message", "cdr_string", "cdr_tf",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -19,7 +20,8 @@ import numpy as np
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.live.server import DEFAULT_ADDRESS, check_port, parse_address
 
-__all__ = ["TrialLine", "check_live", "live_params", "wants_live_node", "DEFAULT_ADDRESS"]
+__all__ = ["TrialLine", "check_live", "live_params", "wants_live_node", "with_trial_line",
+           "DEFAULT_ADDRESS"]
 
 
 def check_live(args: Any) -> None:
@@ -73,3 +75,18 @@ class TrialLine:
                           f"{doc['of']}  rmse so far [{rmse}] rad")
         self.stream.flush()
         self.shown = True
+
+
+def with_trial_line(printer: Callable[[], None], out: Path, opts: Any) -> Callable[[], None]:
+    """``printer`` (the finished trials' lines) with the in-trial line below them, on a
+    terminal; ``printer`` itself otherwise."""
+    if not progress_wanted(opts):
+        return printer
+    line = TrialLine(out)
+
+    def both() -> None:
+        line.clear()
+        printer()
+        line.show()
+
+    return both

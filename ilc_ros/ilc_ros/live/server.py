@@ -76,12 +76,12 @@ class LiveServer:
     """
 
     def __init__(self, host: str, port: int, name: str = "ilc_ros", **options: Any) -> None:
-        import foxglove
-        from foxglove import Channel, Schema
         from foxglove.websocket import Capability, ServerListener
 
+        import foxglove
+        from foxglove import Channel, Schema
         from ilc_ros.live.feed import OUTPUTS, RMSE_SCHEMA, TRIAL_RMSE
-        from ilc_ros.recording.writer import message_definition
+        from ilc_ros.recording.definitions import message_definition
 
         owner = self
 

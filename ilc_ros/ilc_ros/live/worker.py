@@ -202,7 +202,7 @@ def serve(inp: Connection, out: Connection) -> int:
 
 
 def _stamp(data: bytes) -> int | None:
-    from ilc_ros.conversions import cdr_stamp_ns
+    from ilc_ros.transport.cdr import cdr_stamp_ns
 
     try:
         return cdr_stamp_ns(data)

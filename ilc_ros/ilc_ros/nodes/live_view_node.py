@@ -25,10 +25,10 @@ from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
-from ilc_ros.conversions import cdr_stamp_ns
 from ilc_ros.core.model import resolve_package_uri
 from ilc_ros.live.worker import FeedProcess, cost_line
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run
+from ilc_ros.transport.cdr import cdr_stamp_ns
 
 #: Period of the bulk take [s]: lockstep (one take of ~70 samples), and real time, where
 #: the take shares the plant's thread in the composed layout and must stay short.
