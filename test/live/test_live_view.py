@@ -53,7 +53,7 @@ def stamp(msg: Any) -> int:
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Client, Any]:
     """The run (2 trials of 4 s, composed, recorded) and what the client received."""
-    from ilc_ros.graph import cleanup_shm, private_domain
+    from ilc_ros.runner.domain import cleanup_shm, private_domain
 
     out = tmp_path_factory.mktemp("live") / "run"
     port = free_port()
