@@ -175,3 +175,24 @@ def test_layout_is_current_and_plots_only_served_channels() -> None:
     for tab in doc["configById"]["Tab!views"]["tabs"]:
         shown |= panels(tab["layout"])
     assert shown == set(doc["configById"])  # every panel placed, none missing
+
+
+def test_feed_that_missed_the_events_takes_the_grid_from_the_reference() -> None:
+    from ilc_ros.core.trajectory import Knots
+    from ilc_ros.transport.cdr import JointStateWriter
+    from ilc_ros.transport.messages import reference_msg
+    from rclpy.serialization import serialize_message
+
+    out: list[tuple[str, bytes, int]] = []
+    feed = LiveFeed(JOINTS, URDF, lambda c, d, t: out.append((c, d, t)), period_ns=10**6)
+    start, t = 5 * 10**9, np.arange(6) * 0.01
+    knots = Knots(np.arange(6, dtype=np.int64) * 10_000_000, np.outer(t, [1, 2, 3, 4]),
+                  np.tile([1.0, 2, 3, 4], (6, 1)), np.zeros((6, 4)))
+    feed.on_message(topics.REFERENCE, serialize_message(reference_msg(knots, JOINTS, start)),
+                    start)
+    ns = start + 20 * 10**6
+    feed.on_message(topics.JOINT_STATES, JointStateWriter(JOINTS).state(
+        ns, np.zeros(4), np.zeros(4), np.zeros(4)), ns)
+    qd = decode(dict((c, d) for c, d, _ in out)[DESIRED], "sensor_msgs/msg/JointState")
+    np.testing.assert_allclose(qd.position, 0.02 * np.array([1, 2, 3, 4]), atol=1e-12)
+    assert feed.progress()["of"] == 51  # knots to 50 ms at 1 ms

@@ -31,7 +31,7 @@ from ilc_ros.core.joints import JointMap
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.live.arm import ArmKinematics, Quat, display_urdf
 from ilc_ros.transport.cdr import parse_joint_state
-from ilc_ros.transport.messages import reference_table
+from ilc_ros.transport.messages import reference_from_msg
 
 __all__ = ["LiveFeed", "OUTPUTS", "DESIRED", "ERROR", "TRIAL_RMSE", "TF", "TF_STATIC",
            "ROBOT_DESCRIPTION", "RMSE_SCHEMA", "rmse_message", "cdr_string", "cdr_tf",
@@ -161,7 +161,7 @@ class LiveFeed:
     """
 
     def __init__(self, joints: list[str], urdf: Path, emit: Emit,
-                 wanted: Callable[[str], bool] | None = None) -> None:
+                 wanted: Callable[[str], bool] | None = None, period_ns: int = 0) -> None:
         self.joints = list(joints)
         self.emit = emit
         self.wanted_out = wanted or (lambda _c: True)
@@ -172,6 +172,7 @@ class LiveFeed:
         self.table: ReferenceTable | None = None
         self.reference: bytes | None = None
         self.trial, self.start_ns, self.n_samples, self.period_ns = -1, 0, 0, 1
+        self.default_period = period_ns  #: the control grid when no event announced it
         self.now_ns = 0  #: the latest sample stamp (the experiment's clock)
         self.next_tf = 0
         self.sum_sq = np.zeros(len(self.joints))
@@ -234,19 +235,25 @@ class LiveFeed:
                 self.emit(TRIAL_RMSE, self.rmse[k], log_ns)
 
     def _table(self) -> ReferenceTable | None:
-        if self.table is None and self.reference is not None and self.n_samples:
+        if self.table is None and self.reference is not None and \
+                (self.n_samples or self.default_period):
             from rclpy.serialization import deserialize_message
             from trajectory_msgs.msg import JointTrajectory
 
             try:
                 msg = deserialize_message(self.reference, JointTrajectory)
-                start, self.table = reference_table(msg, self.joints, self.n_samples,
-                                                    self.period_ns)
+                start, knots = reference_from_msg(msg, self.joints)
+                if start != self.start_ns and self.default_period:
+                    # Its trial's 'prepare' and 'start' were missed (a view that joined
+                    # late): the grid from the reference itself and the control rate.
+                    self.start_ns, self.period_ns = start, self.default_period
+                    self.n_samples = int(knots.t_ns[-1]) // self.period_ns + 1
+                if start == self.start_ns:
+                    self.table = ReferenceTable.from_knots(knots, self.n_samples,
+                                                           self.period_ns)
             except (IlcError, ValueError):
                 self.reference = None
                 return None
-            if start != self.start_ns:  # the reference of another trial (or homing)
-                self.table = None
         return self.table
 
     def on_sample(self, data: bytes, log_ns: int) -> None:

@@ -152,8 +152,8 @@ def serve(inp: Connection, out: Connection) -> int:
             from ilc_ros.live.server import LiveServer, parse_address
 
             server = LiveServer(*parse_address(spec["address"], "live.address"))
-        feed = LiveFeed(spec["joints"], Path(spec["urdf"]),
-                        server.emit if server else _drop, server.wanted if server else _never)
+        feed = LiveFeed(spec["joints"], Path(spec["urdf"]), server.emit if server else _drop,
+                        server.wanted if server else _never, int(spec.get("period_ns", 0)))
     except IlcError as exc:
         out.send(("error", str(exc)))
         return 2

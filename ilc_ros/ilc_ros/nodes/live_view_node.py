@@ -61,7 +61,7 @@ class LiveViewNode(IlcNode):
         self.k = max(1, round(rate / live_rate)) if live_rate > 0 else 1
         self.period_ns, self.commands = round(1e9 / rate), 0
         self.feed = FeedProcess({
-            "joints": self.joints, "address": address,
+            "joints": self.joints, "address": address, "period_ns": self.period_ns,
             "urdf": str(resolve_package_uri(self.cfg["robot"]["urdf"])),
             "progress": str(Path(out) / "logs" / "progress.json") if progress and out else ""})
         if address:
