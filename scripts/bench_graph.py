@@ -22,8 +22,9 @@ time. The jitter is that of the periods between the samples published.
 
 Usage: ``.venv/bin/python scripts/bench_graph.py [--duration 20] [--iterations 1]
 [--realtime-iterations 3] [--skip-realtime] [--skip-separate] [--repeat 3]
-[--rt-priorities 20,0] [--rt-no-record] [--hogs 2] [--fuzz 1000]``; ``--repeat 0``
-skips the lockstep part.
+[--rt-priorities 20,0] [--rt-no-record] [--hogs 2] [--fuzz 1000] [--live]``; ``--repeat 0``
+skips the lockstep part; ``--live``: only the cost of the Foxglove view
+(``scripts/bench_live.py``).
 """
 
 from __future__ import annotations
@@ -239,6 +240,9 @@ def main() -> int:
     ap.add_argument("--skip-separate", action="store_true")
     ap.add_argument("--repeat", type=int, default=3,
                     help="lockstep runs per layout and recording setting (medians printed)")
+    ap.add_argument("--live", action="store_true",
+                    help="only the cost of --live (scripts/bench_live.py): no view, no "
+                         "client, one client, per layout; real time with one client")
     ap.add_argument("--baseline", action="store_true",
                     help="only the bare 1 kHz loop, one trial long (JSON on stdout)")
     ap.add_argument("--wakeup", action="store_true",
@@ -267,6 +271,12 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
     print(f"bench_graph: {a.config.name}, {d:g} s trials, results under {tmp}", flush=True)
 
+    if a.live:
+        from bench_live import live_part
+
+        live_part(run, rtf, FLOORS["composed"], tmp, a.config, d, a.iterations, a.repeat,
+                  ["composed"] + ([] if a.skip_separate else ["separate"]), not a.skip_realtime)
+        return 0
     off = run("offline", tmp / "offline", a.config, d, a.iterations)
     print(f"offline                       RTF {rtf(off, d):6.2f}", flush=True)
     layouts = ["composed"] + ([] if a.skip_separate else ["separate"])

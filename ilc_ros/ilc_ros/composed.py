@@ -24,12 +24,12 @@ from ilc_ros.runner import registry
 __all__ = ["main", "NODE_CLASSES"]
 
 
-def _classes(mode: str, record: bool = False) -> list[type[IlcNode]]:
+def _classes(mode: str, record: bool = False, live: bool = False) -> list[type[IlcNode]]:
     """The node classes of ``mode`` ("hardware" leaves the plant out; "trajectory" is
     hardware through a JointTrajectoryController: no controller nodes) in container order."""
     graph_mode = mode if mode in ("hardware", registry.TRAJECTORY) else "lockstep"
     return [getattr(importlib.import_module(s.module), s.cls)
-            for s in registry.composed_nodes(graph_mode, record)]
+            for s in registry.composed_nodes(graph_mode, record, live)]
 
 
 NODE_CLASSES = _classes
@@ -40,7 +40,8 @@ def main(args: list[str] | None = None) -> int:
     argv = sys.argv if args is None else args
     mode = registry.TRAJECTORY if "--trajectory" in argv else \
         "hardware" if "--hardware" in argv else "sim"
-    return nodes_main(_classes(mode, "--record" in argv), argv, banner="composed graph")
+    classes = _classes(mode, "--record" in argv, "--live" in argv)
+    return nodes_main(classes, argv, banner="composed graph")
 
 
 if __name__ == "__main__":

@@ -27,6 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     opts = parse_args(argv)
     try:
+        from ilc_ros.live.progress import check_live
+
+        check_live(opts)  # a port in use: one line, exit 2, before any node starts
         cfg, opts = _settle(opts)
         out = opts.out
         assert out is not None  # _settle chose it

@@ -36,6 +36,7 @@ class Options:
     no_report: bool = False
     quiet: bool = False
     force: bool = False
+    live: str | None = None  #: HOST:PORT of the Foxglove server (--live)
 
     @property
     def record(self) -> bool:
@@ -81,6 +82,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
     ap.add_argument("--force", action="store_true",
                     help="overwrite a run directory that already holds a run")
+    ap.add_argument("--live", nargs="?", const="127.0.0.1:8765", default=None,
+                    metavar="HOST:PORT", help="graph modes: stream the run to Foxglove "
+                    "(WebSocket; default 127.0.0.1:8765); layout foxglove/ilc_ros.json")
     return ap
 
 

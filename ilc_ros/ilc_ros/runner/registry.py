@@ -42,6 +42,7 @@ class NodeSpec(NamedTuple):
     composed: int
     record_only: bool = False
     realtime: bool = True
+    live_only: bool = False  #: runs only with --live (or a terminal's progress line)
 
 
 #: In the separate layout's start order: the recorder first (it must hear trial 0's
@@ -49,6 +50,8 @@ class NodeSpec(NamedTuple):
 NODES: tuple[NodeSpec, ...] = (
     NodeSpec("bag_recorder_node", "ilc_ros.nodes.bag_recorder_node", "BagRecorderNode",
              (*GRAPH_MODES, TRAJECTORY), 5, record_only=True, realtime=False),
+    NodeSpec("live_view_node", "ilc_ros.nodes.live_view_node", "LiveViewNode",
+             GRAPH_MODES, 5, realtime=False, live_only=True),
     NodeSpec("id_controller_node", "ilc_ros.nodes.id_controller_node", "IdControllerNode",
              GRAPH_MODES, 2),
     NodeSpec("pd_controller_node", "ilc_ros.nodes.pd_controller_node", "PdControllerNode",
@@ -95,18 +98,19 @@ def manager(mode: str) -> str:
     return TRAJECTORY_MANAGER if mode == TRAJECTORY else MANAGER
 
 
-def _runs(spec: NodeSpec, mode: str, record: bool) -> bool:
-    return mode in spec.modes and (record or not spec.record_only)
+def _runs(spec: NodeSpec, mode: str, record: bool, live: bool) -> bool:
+    return mode in spec.modes and (record or not spec.record_only) and \
+        (live or not spec.live_only)
 
 
-def separate_nodes(mode: str, record: bool) -> list[NodeSpec]:
+def separate_nodes(mode: str, record: bool, live: bool = False) -> list[NodeSpec]:
     """The nodes of ``mode``, one process each, in start order."""
-    return [s for s in NODES if _runs(s, mode, record)]
+    return [s for s in NODES if _runs(s, mode, record, live)]
 
 
-def composed_nodes(mode: str, record: bool) -> list[NodeSpec]:
+def composed_nodes(mode: str, record: bool, live: bool = False) -> list[NodeSpec]:
     """The nodes of ``mode`` in the one-process container, in its order."""
-    return sorted(separate_nodes(mode, record), key=lambda s: s.composed)
+    return sorted(separate_nodes(mode, record, live), key=lambda s: s.composed)
 
 
 def console_scripts() -> list[str]:

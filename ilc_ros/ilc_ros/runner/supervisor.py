@@ -18,6 +18,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
+from ilc_ros.live.progress import live_params, wants_live_node, with_trial_line
 from ilc_ros.realtime import NODE_RTTIME_US, MachineLimits
 from ilc_ros.runner import registry
 from ilc_ros.runner.bags import finalize_bags, set_aside_unfinished_bags, summary_finished
@@ -109,18 +110,23 @@ class Supervisor:
         self.procs[name] = pr
         return pr
 
-    def start_separate(self, mode: str, record: bool, ros_args: list[str]) -> None:
-        """One process per node of ``mode``, in the registry's start order."""
+    def start_separate(self, mode: str, record: bool, ros_args: list[str],
+                       live: list[str] | None = None) -> None:
+        """One process per node of ``mode``, in the registry's start order (``live``:
+        the live view's parameters, None: no live view)."""
         self.manager_name = registry.manager(mode)
-        for spec in registry.separate_nodes(mode, record):
-            self.start(spec.executable, [*executable(spec.executable), *ros_args])
+        for spec in registry.separate_nodes(mode, record, live is not None):
+            extra = (live or []) if spec.live_only else []
+            self.start(spec.executable, [*executable(spec.executable), *ros_args, *extra])
 
-    def start_composed(self, mode: str, record: bool, ros_args: list[str]) -> None:
+    def start_composed(self, mode: str, record: bool, ros_args: list[str],
+                       live: list[str] | None = None) -> None:
         """Every node of ``mode`` in one process, which then counts as the manager."""
         cmd = [sys.executable, "-m", "ilc_ros.composed",
                *(["--hardware"] if mode == "hardware" else []),
                *(["--trajectory"] if mode == registry.TRAJECTORY else []),
-               *(["--record"] if record else []), *ros_args]
+               *(["--record"] if record else []), *(["--live"] if live is not None else []),
+               *ros_args, *(live or [])]
         self.start(COMPOSED, cmd)
         self.manager_name = COMPOSED
 
@@ -233,11 +239,13 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
             # hardware.interface trajectory: the trajectory node (and recorder) instead of
             # the effort graph (docs/design.md)
             nodes = registry.node_mode(mode, cfg["hardware"]["interface"])
+            live = live_params(opts) if wants_live_node(opts) else None
             if opts.processes == "composed":
-                sup.start_composed(nodes, record, ros_args)
+                sup.start_composed(nodes, record, ros_args, live)
             else:
-                sup.start_separate(nodes, record, ros_args)
-            return sup.watch(TrialPrinter(out, opts.quiet), lambda: summary_finished(out))
+                sup.start_separate(nodes, record, ros_args, live)
+            printer = with_trial_line(TrialPrinter(out, opts.quiet), out, opts)
+            return sup.watch(printer, lambda: summary_finished(out))
         except KeyboardInterrupt:
             print("interrupted: stopping every node", file=sys.stderr)
             grace = 2.0
