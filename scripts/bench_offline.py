@@ -9,8 +9,8 @@ Prints
   step on the same (plant) model, i.e. the least any loop with this integrator can do;
 * their ratio, and the projected wall time of the paper run (11 trials of 20 s at
   1 kHz = 220,000 steps);
-* the model law's update time for a trial of ``--duration`` s at 1 kHz (its first,
-  which linearises along q_d, and a later one) beside one trial of the loop;
+* the model law's update time for a trial of ``--duration`` s at 1 kHz, and its
+  preparation at start-up (linearisation along q_d), beside one trial of the loop;
 * with ``--full``, the measured wall time of the whole 11-trial ``run_offline``;
 * with ``--profile``, the top functions of a cProfile of one trial.
 
@@ -68,18 +68,22 @@ def bench_aba_floor(exp: Experiment, steps: int) -> float:
 def bench_model_update(duration: float) -> tuple[float, float, float]:
     """The model law's update for a ``duration`` s trial of config/model.yaml at 1 kHz.
 
-    Returns the first update (linearisation along q_d and the design check's Q, once per
-    trial length), a later one, and one trial of ``run_trial`` as the control [s].
+    Returns the law's preparation (linearisation along q_d and the design check's Q, once
+    per trial length, at start-up), an update, and one trial of ``run_trial`` as the
+    control [s].
     """
-    exp = Experiment(load_config(REPO / "config" / "model.yaml"), duration)
-    plant, pd, law = exp.make_plant(), exp.make_pd(), exp.make_law()
+    cfg = load_config(REPO / "config" / "model.yaml")
+    cfg["trial"]["duration"] = duration
+    exp = Experiment(cfg)
+    plant, pd = exp.make_plant(), exp.make_pd()
+    t = time.perf_counter()
+    law = exp.make_law()
+    prep = time.perf_counter() - t
     t0 = time.perf_counter()
     data = exp.run_trial(exp.zero_memory(), 0, plant, pd)
     t1 = time.perf_counter()
-    memory = law.update(data.tau_ilc, data.tau_fb)
-    t2 = time.perf_counter()
-    law.update(memory, data.tau_fb)
-    return t2 - t1, time.perf_counter() - t2, t1 - t0
+    law.update(data.tau_ilc, data.tau_fb)
+    return prep, time.perf_counter() - t1, t1 - t0
 
 
 def profile_trial(exp: Experiment, top: int) -> str:
@@ -121,10 +125,10 @@ def main(argv: list[str] | None = None) -> int:
           f"(overhead {1e6 / rate - 1e6 / floor:.1f} us/step)")
     print(f"projected paper run ({PAPER_STEPS:,} steps): {PAPER_STEPS / rate:8.1f} s wall")
 
-    first, later, trial = bench_model_update(args.duration)
-    print(f"model law update ({args.duration:g} s at 1 kHz): first {first:.2f} s "
-          f"(linearisation + design Q), then {later:.2f} s; one trial {trial:.2f} s "
-          f"(ratio update / trial {later / trial:.3f})")
+    prep, update, trial = bench_model_update(args.duration)
+    print(f"model law ({args.duration:g} s at 1 kHz): preparation {prep:.2f} s at start-up "
+          f"(linearisation + design Q), update {update:.2f} s; one trial {trial:.2f} s "
+          f"(ratio update / trial {update / trial:.3f})")
 
     if args.full:
         t0 = time.perf_counter()

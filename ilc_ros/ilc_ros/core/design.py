@@ -315,7 +315,8 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
     """The model law of a resolved configuration (``learning``, ``controller``, ``design``).
 
     Its Q cut-off is the design check's for the trial's reference (computed once per trial
-    length); the correction leads by half a sample plus ``design.delay``.
+    length, for ``trial.duration`` here); the correction leads by half a sample plus
+    ``design.delay``.
     """
     lc, c, rate = cfg["learning"], cfg["controller"], float(cfg["trial"]["rate"])
 
@@ -323,8 +324,13 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
         fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
         return QFilter(float(fc if fc is not None else lc["q_cutoff"]), rate, lc["q_order"])
 
-    return ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
-                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
-                    0.5 + float(cfg["design"]["delay"]) * rate,
-                    np.asarray(lc["feedforward_limit"]),
-                    np.asarray(cfg["design"]["friction_min"]))
+    law = ModelLaw(model, reference, 1.0 / rate, np.asarray(c["kp"]), np.asarray(c["kd"]),
+                   c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
+                   0.5 + float(cfg["design"]["delay"]) * rate,
+                   np.asarray(lc["feedforward_limit"]),
+                   np.asarray(cfg["design"]["friction_min"]))
+    # Linearise now, at start-up, not after trial 0: an update that takes seconds between
+    # trials delays the next homing move (measured on the loaded machine: it then began
+    # late and was judged failed at once, with the arm still moving from the trial).
+    law.prepared(max(2, round(float(cfg["trial"]["duration"]) * rate)))
+    return law
