@@ -32,6 +32,7 @@ import pstats
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -70,15 +71,17 @@ def bench_offline_loop(exp: Experiment, trials: int) -> tuple[float, float]:
     return steps / c.wall, steps / c.cpu
 
 
+def _floor_start(exp: Experiment) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray]:
+    """A plant of ``exp`` and the contiguous (q, v, tau) its floor loops start from."""
+    start = (np.ascontiguousarray(x[0], dtype=np.float64)
+             for x in (exp.ref.q, exp.ref.qd, exp.tau_id))
+    return (exp.make_plant(), *start)
+
+
 def bench_aba_floor(exp: Experiment, steps: int) -> tuple[float, float]:
     """Steps per second of a loop that only calls ``pinocchio.aba`` ``substeps`` times."""
-    plant = exp.make_plant()
-    model, data = plant.model.model, plant.model.data
-    substeps = plant.substeps
-    q = np.ascontiguousarray(exp.ref.q[0], dtype=np.float64)
-    v = np.ascontiguousarray(exp.ref.qd[0], dtype=np.float64)
-    tau = np.ascontiguousarray(exp.tau_id[0], dtype=np.float64)
-    aba = pin.aba
+    plant, q, v, tau = _floor_start(exp)
+    model, data, substeps, aba = plant.model.model, plant.model.data, plant.substeps, pin.aba
     with Clocks() as c:
         for _ in range(steps):
             for _ in range(substeps):
@@ -89,13 +92,9 @@ def bench_aba_floor(exp: Experiment, steps: int) -> tuple[float, float]:
 def bench_euler_floor(exp: Experiment, steps: int) -> tuple[float, float]:
     """Steps per second of a bare loop of ``substeps`` x (``pinocchio.aba`` + semi-implicit
     Euler): the plant's stepping with nothing else (no friction, limits, checks, logs)."""
-    plant = exp.make_plant()
-    model, data = plant.model.model, plant.model.data
-    substeps, h = plant.substeps, plant.h
-    q = np.ascontiguousarray(exp.ref.q[0], dtype=np.float64)
-    v = np.ascontiguousarray(exp.ref.qd[0], dtype=np.float64)
-    tau = np.ascontiguousarray(exp.tau_id[0], dtype=np.float64)
-    aba = pin.aba
+    plant, q, v, tau = _floor_start(exp)
+    model, data, substeps, aba = plant.model.model, plant.model.data, plant.substeps, pin.aba
+    h = plant.h
     with Clocks() as c:
         for _ in range(steps):
             for _ in range(substeps):
