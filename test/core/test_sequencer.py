@@ -11,7 +11,7 @@ from ilc_ros.core import actions as act
 from ilc_ros.core.actions import State
 from ilc_ros.core.checks import array_crc
 from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.sequencer import CONTROLLERS, Sequencer
+from ilc_ros.core.sequencer import FOLLOWERS, Sequencer
 from ilc_ros.transport import protocol as evt
 
 NS = 1_000_000_000
@@ -69,7 +69,7 @@ def sent(actions: list[act.Action], kind: type[evt.Event] = evt.Event) -> list[e
 def to_running(seq: Sequencer, clock: FakeClock) -> list[act.Action]:
     """idle -> preparing -> (every ready) -> resetting -> running."""
     seq.tick()
-    for node in CONTROLLERS:
+    for node in FOLLOWERS:
         seq.on_event(evt.Ready(seq.k, node=node))
     assert seq.tick(can_reset=True) == [act.CallReset()]
     return seq.on_reset(True, "")
@@ -106,6 +106,8 @@ def test_preparing_waits_for_every_ready_and_resends_prepare(make: Callable[...,
     seq.on_event(evt.Ready(seq.k, node="ilc_controller"))
     assert seq.ready == {"id_controller", "ilc_controller"}
     seq.on_event(evt.Ready(seq.k, node="pd_controller"))
+    assert seq.tick() == [] and seq.state is State.PREPARING  # the mixer's links are not up
+    seq.on_event(evt.Ready(seq.k, node="effort_mixer"))
     assert seq.tick(can_reset=False) == []  # the reset service is not up yet
     assert seq.state is State.PREPARING
     assert seq.tick(can_reset=True) == [act.CallReset()]
@@ -126,7 +128,7 @@ def test_preparing_times_out_and_fails_the_run(make: Callable[..., Made]) -> Non
 def test_a_refused_reset_prepares_again(make: Callable[..., Made]) -> None:
     seq, clock, _ = make()
     seq.tick()
-    for node in CONTROLLERS:
+    for node in FOLLOWERS:
         seq.on_event(evt.Ready(seq.k, node=node))
     seq.tick()
     out = seq.on_reset(False, "no reference")
@@ -241,7 +243,7 @@ def test_the_recorder_is_waited_for(make: Callable[..., Made]) -> None:
     seq, clock, _ = make(iterations=2, wait_recorder=True)
     seq.tick()
     seq.tick()
-    for node in CONTROLLERS:
+    for node in FOLLOWERS:
         seq.on_event(evt.Ready(seq.k, node=node))
     assert seq.tick() == [] and seq.state is State.PREPARING  # bag_recorder not ready yet
     seq.on_event(evt.Ready(seq.k, node="bag_recorder"))
@@ -256,7 +258,7 @@ def test_the_recorder_is_waited_for(make: Callable[..., Made]) -> None:
     seq.on_event(evt.Recorded(seq.k))
     assert seq.state is State.IDLE and seq.k == 1
     seq.tick()  # trial 1 ... its recorder never answers
-    for node in (*CONTROLLERS, "bag_recorder"):
+    for node in (*FOLLOWERS, "bag_recorder"):
         seq.on_event(evt.Ready(seq.k, node=node))
     seq.tick()
     seq.on_reset(True, "")
@@ -307,7 +309,7 @@ def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> 
     assert isinstance(prep, evt.Prepare) and prep.homing and seq.hw.attempts == 1
     lead = round(seq.cfg["hardware"]["start_lead"] * NS)
     assert prep.start_ns == 1000 * NS + lead
-    for node in CONTROLLERS:  # the recorder is not waited for while homing
+    for node in FOLLOWERS:  # the recorder is not waited for while homing
         seq.on_event(evt.Ready(seq.k, node=node))
     (start,) = sent(seq.tick())
     assert isinstance(start, evt.Start) and seq.state is State.RUNNING

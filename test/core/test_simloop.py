@@ -148,6 +148,17 @@ def test_session_reset_needs_the_prepared_trials_reference(exp: Experiment) -> N
     assert sim.stamp(2) == START + 2 * exp.period_ns
 
 
+def test_session_reset_waits_for_the_per_sample_links(exp: Experiment) -> None:
+    # Reset is what lets the manager start: not before sample 0 can reach PD, ID and
+    # ILC and the mixer's command can reach the plant (a lost one is never sent again).
+    sim = _session(exp)
+    _prepared(exp, sim, trial=0)
+    assert sim.reset(readers=2, writers=1) == "waiting for /joint_states readers (2 of 3)"
+    assert sim.reset(readers=3, writers=0) == "waiting for command writers (0 of 1)"
+    assert sim.trial == -1 and sim.handshake.pending is not None  # nothing was reset
+    assert sim.reset(readers=4, writers=1) is None and sim.trial == 0  # (+ the recorder)
+
+
 def test_session_starts_the_reset_trial_once(exp: Experiment) -> None:
     sim = _session(exp)
     assert not sim.start(0, 0, 0.0)  # nothing reset

@@ -15,6 +15,7 @@ from ilc_ros.core.trial import (
     interpolate,
     locate,
     nearest_index,
+    unmatched,
 )
 
 
@@ -172,6 +173,29 @@ def test_handshake_answers_a_repeated_prepare_at_once() -> None:
     assert not h.prepare(_Ann(1, 2000))  # the next trial: pending again
     assert h.pending is not None and h.candidate() is None
     assert not h.prepare(_Ann(0, 1000))  # while one is pending, even a match waits
+
+
+def test_unmatched_names_each_link_short_of_its_endpoints() -> None:
+    links = [("/joint_states", 1, 1), ("/ilc/effort/feedback", 1, 2), ("/cmd", 0, 1)]
+    assert unmatched(links) == ["/ilc/effort/feedback (1 of 2)", "/cmd (0 of 1)"]
+    assert unmatched([("/joint_states", 4, 3)]) == []
+
+
+def test_handshake_is_not_ready_before_its_links_are_connected() -> None:
+    # The start-up race of a loaded separate-layout run: 'prepare' and the reference are
+    # in (the events topic is connected), the per-sample topics are not matched yet. A
+    # 'ready' then let the trial start with its first sample, contribution or command
+    # going nowhere, never sent again: "no command for trial 0 sample 0" 10 s later.
+    h = Handshake()
+    assert not h.prepare(_Ann(0, 1000))
+    h.offer_reference(1000, _knots())
+    assert h.candidate(linked=False) is None and h.pending is not None
+    assert not h.prepare(_Ann(0, 1000))  # the manager's resend: still pending
+    assert h.candidate(linked=False) is None
+    found = h.candidate(linked=True)  # the links came up (no message says so)
+    assert found is not None and found[1].trial == 0
+    h.confirm(found[1])
+    assert h.prepare(_Ann(0, 1000))  # now a repeat is answered at once
 
 
 def test_handshake_rejects_a_reference_short_of_the_grid() -> None:

@@ -29,10 +29,13 @@ from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
 from ilc_ros.transport import protocol as evt
 
-__all__ = ["Sequencer", "CONTROLLERS"]
+__all__ = ["Sequencer", "CONTROLLERS", "FOLLOWERS"]
 
 NS = 1_000_000_000
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
+#: Who must answer 'ready' (and the recorder, when waited for): each does once its per-sample
+#: topics are connected (core.trial.unmatched); the mixer's commands close the loop.
+FOLLOWERS = (*CONTROLLERS, "effort_mixer")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
 RECORD_TIMEOUT = 30.0  # s for the recorder to close a trial's bag (it waits 10 s at most)
 
@@ -57,7 +60,7 @@ class Sequencer:
                  clock: Clock, wait_recorder: bool = False) -> None:
         self.exp, self.cfg, self.mode, self.store, self.clock = exp, cfg, mode, store, clock
         self.wait_recorder = wait_recorder
-        self.needed = set(CONTROLLERS) | ({"bag_recorder"} if wait_recorder else set())
+        self.needed = set(FOLLOWERS) | ({"bag_recorder"} if wait_recorder else set())
         self.iterations = int(cfg["trial"]["iterations"])
         self.book = MemoryBook(exp.make_monitor(), exp.zero_memory())
         self.hw = HardwarePhase(exp, cfg)
@@ -109,7 +112,7 @@ class Sequencer:
         if s is State.IDLE:
             self._prepare()
         elif s is State.PREPARING:
-            needed = set(CONTROLLERS) if self.hw.homing else self.needed
+            needed = set(FOLLOWERS) if self.hw.homing else self.needed
             if self.ready >= needed:
                 if self.mode == "hardware":
                     self._start()

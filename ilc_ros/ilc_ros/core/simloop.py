@@ -26,7 +26,7 @@ from ilc_ros.core.errors import IlcError, IlcTimeoutError, IlcValueError
 from ilc_ros.core.experiment import build_model, build_plant
 from ilc_ros.core.plant import Plant
 from ilc_ros.core.timing import HoldStepper
-from ilc_ros.core.trial import Handshake
+from ilc_ros.core.trial import Handshake, unmatched
 
 __all__ = ["DONE", "LockstepLoop", "RealtimeLoop", "SimSession", "Step", "check_command"]
 
@@ -212,15 +212,26 @@ class SimSession:
         """The sample published last (-1 with no trial running)."""
         return self.loop.i if self.loop is not None else -1
 
-    def reset(self) -> str | None:
+    def reset(self, readers: int = 3, writers: int = 1) -> str | None:
         """The reset service: the plant at the prepared trial's q_d(0), q̇_d(0) (A2).
+
+        Parameters
+        ----------
+        readers, writers : int
+            The readers ``/joint_states`` has matched (PD, ID and ILC are needed; the
+            recorder and the real-time mixer may add to them) and the writers the
+            commands' subscription has (the mixer): no trial starts before its first
+            sample and command can get through (:func:`~ilc_ros.core.trial.unmatched`).
 
         Returns
         -------
         str or None
-            Why it cannot be reset (no reference for the prepared trial yet, or a bad
-            one); None when it was.
+            Why it cannot be reset (links not connected, no reference for the prepared
+            trial yet, or a bad one); None when it was.
         """
+        if missing := unmatched([("/joint_states readers", readers, 3),
+                                 ("command writers", writers, 1)]):
+            return f"waiting for {', '.join(missing)}"
         try:
             found = self.handshake.candidate()
         except IlcError as exc:

@@ -19,7 +19,7 @@ from ilc_ros.core.trajectory import Knots, ReferenceTable
 
 __all__ = [
     "locate", "grid_index", "nearest_index", "interpolate", "TrialClock", "FeedforwardPacer",
-    "Announcement", "Handshake",
+    "Announcement", "Handshake", "unmatched",
 ]
 
 
@@ -171,6 +171,20 @@ class FeedforwardPacer:
         return out
 
 
+def unmatched(links: list[tuple[str, int, int]]) -> list[str]:
+    """The per-sample links not connected yet: ``(name, matched, needed)`` -> descriptions.
+
+    ``ready`` says the node heard the ``prepare``: the events topic is connected. The
+    per-sample topics are matched endpoint by endpoint, each in its own time (seconds
+    apart on a loaded machine, measured), and a volatile writer delivers nothing to a
+    reader it has not matched: a sample, contribution or command lost at a trial's start
+    is never sent again (only sample 0 is, and the mixer does not repeat a command). So
+    a node is ready only when each of its per-sample publishers has matched its readers
+    and each per-sample subscription its writers.
+    """
+    return [f"{name} ({have} of {need})" for name, have, need in links if have < need]
+
+
 class Announcement(Protocol):
     """What a ``prepare`` announces (``transport.protocol.Prepare`` is one)."""
 
@@ -219,8 +233,9 @@ class Handshake:
         """The latest reference: its stamp (trial start [ns]) and knots."""
         self.reference = (start_ns, knots)
 
-    def candidate(self) -> tuple[Announcement, TrialClock] | None:
-        """The pending trial and its clock, once the reference is this trial's.
+    def candidate(self, linked: bool = True) -> tuple[Announcement, TrialClock] | None:
+        """The pending trial and its clock, once the reference is this trial's and the
+        node's per-sample links are connected (``linked``, see :func:`unmatched`).
 
         Raises
         ------
@@ -228,7 +243,7 @@ class Handshake:
             The reference does not fit the announced grid (:meth:`ReferenceTable.from_knots`).
         """
         ann, ref = self.pending, self.reference
-        if ann is None or ref is None or ref[0] != ann.start_ns:
+        if ann is None or ref is None or ref[0] != ann.start_ns or not linked:
             return None
         table = ReferenceTable.from_knots(ref[1], int(ann.n_samples), int(ann.period_ns))
         return ann, TrialClock(int(ann.trial), ref[0], int(ann.period_ns), table)

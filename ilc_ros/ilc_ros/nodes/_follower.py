@@ -6,6 +6,7 @@ node set up for the candidate trial (:meth:`TrialFollower.accept`) and ``ready``
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 from sensor_msgs.msg import JointState
@@ -15,7 +16,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.trial import FeedforwardPacer, Handshake, TrialClock
+from ilc_ros.core.trial import FeedforwardPacer, Handshake, TrialClock, unmatched
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
 from ilc_ros.transport.cdr import JointStateWriter, cdr_stamp_ns
 from ilc_ros.transport.messages import reference_from_msg
@@ -30,15 +31,19 @@ class TrialFollower(IlcNode):
     It publishes its contribution (``self.pub``, written with ``self.out``) on
     ``effort_topic`` and trial events on ``self.events``, and hears the reference and
     the events; a subclass implements :meth:`on_trial_event` (``prepare`` is handled
-    here) and subscribes ``/joint_states`` itself.
+    here) and subscribes ``/joint_states`` itself, registering it with :meth:`link`.
+    ``readers``: the nodes that must hear the contribution (the mixer, for PD the ILC too).
     """
 
     def __init__(self, name: str, sections: list[str], effort_topic: str,
-                 **kwargs: Any) -> None:
+                 readers: int = 1, **kwargs: Any) -> None:
         super().__init__(name, sections, **kwargs)
         self.handshake = Handshake()
         self.out = JointStateWriter(self.joints)
         self.pub = self.create_publisher(JointState, effort_topic, STATE_QOS)
+        self.links: list[tuple[str, Callable[[], int], int]] = []
+        self.link(effort_topic, self.pub.get_subscription_count, readers)
+        self.steady_timer(0.05, self._retry)  # a link may come up with no message
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.create_subscription(JointTrajectory, topics.REFERENCE, self.on_reference,
                                  LATCHED_QOS)
@@ -48,6 +53,15 @@ class TrialFollower(IlcNode):
     def trial(self) -> TrialClock | None:
         """The trial this node is ready for (or running)."""
         return self.handshake.trial
+
+    def link(self, topic: str, matched: Callable[[], int], needed: int = 1) -> None:
+        """A per-sample link that must be connected before ``ready``: ``matched()`` of
+        ``needed`` endpoints (see :func:`~ilc_ros.core.trial.unmatched`)."""
+        self.links.append((topic, matched, needed))
+
+    def _retry(self) -> None:
+        if self.handshake.pending is not None:
+            self.try_ready()
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
@@ -85,8 +99,12 @@ class TrialFollower(IlcNode):
 
     def try_ready(self) -> None:
         pending = self.handshake.pending
+        missing = unmatched([(t, f(), n) for t, f, n in self.links]) if pending else []
+        if missing:
+            self.get_logger().info(f"trial {getattr(pending, 'trial', -1)}: waiting for "
+                                   f"{', '.join(missing)}", throttle_duration_sec=1.0)
         try:
-            found = self.handshake.candidate()
+            found = self.handshake.candidate(linked=not missing)
             if found is None:
                 return
             ev, tr = found

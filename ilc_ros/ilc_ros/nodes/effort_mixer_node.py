@@ -26,9 +26,10 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import build_model
 from ilc_ros.core.joints import JointMap
 from ilc_ros.core.mixer import Action, Command, Fault, Mixer
+from ilc_ros.core.trial import unmatched
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
-from ilc_ros.transport.protocol import Abort, End, Prepare, Shutdown, Start, parse_event
+from ilc_ros.transport.protocol import Abort, End, Prepare, Ready, Shutdown, Start, parse_event
 from ilc_ros.transport.protocol import Fault as FaultEvent
 
 #: The contributions' topics, in :data:`ilc_ros.core.mixer.SOURCES` order.
@@ -59,10 +60,11 @@ class EffortMixerNode(IlcNode):
         self.cmd_pub = self.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
-        for k, topic in enumerate(SOURCES):
-            self.create_subscription(JointState, topic,  # raw: see JointStateReader
-                                     lambda m, k=k: self.on_contribution(k, m), STATE_QOS,
-                                     raw=True)
+        self.subs = [(topic, self.create_subscription(  # raw: see JointStateReader
+            JointState, topic, lambda m, k=k: self.on_contribution(k, m), STATE_QOS, raw=True))
+            for k, topic in enumerate(SOURCES)]
+        self.pending: int | None = None  # the trial prepared and not yet answered 'ready'
+        self.steady_timer(0.05, self.try_ready)  # a link may come up with no message
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         if self.realtime:  # the state is needed only to hold the arm
             self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
@@ -79,8 +81,24 @@ class EffortMixerNode(IlcNode):
             self.act(self.mixer.abort(f"trial {ev.trial} aborted: {ev.reason}"))
         elif isinstance(ev, Prepare):
             self.mixer.prepare(ev.start_ns)
+            self.pending = ev.trial  # (a repeat is answered again: the answer was lost)
+            self.try_ready()
         elif isinstance(ev, Shutdown):
             self.finish(0)
+
+    def try_ready(self) -> None:
+        """``ready`` once the contributions and the commands are connected (a command lost
+        at a trial's start is never sent again; see :func:`core.trial.unmatched`)."""
+        if self.pending is None:
+            return
+        links = [(t, sub.get_publisher_count(), 1) for t, sub in self.subs]
+        if missing := unmatched([*links, (topics.COMMANDS,
+                                          self.cmd_pub.get_subscription_count(), 1)]):
+            self.get_logger().info(f"trial {self.pending}: waiting for {', '.join(missing)}",
+                                   throttle_duration_sec=1.0)
+            return
+        self.events.publish(Ready(self.pending, node=self.get_name()).to_msg())
+        self.pending = None
 
     def on_state(self, data: bytes) -> None:
         if (state := self.admit_state(self.guard, data)) is not None:

@@ -31,8 +31,9 @@ class IdControllerNode(FeedforwardFollower):
         self.cfg["config_dir"] = str(Path.cwd())
         self.model = build_model(self.cfg)
         self.table: FloatArray | None = None
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
-                                 raw=True)
+        sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state,
+                                       STATE_QOS, raw=True)
+        self.link(topics.JOINT_STATES, sub.get_publisher_count)
 
     def on_trial_event(self, ev: Event) -> None:
         if isinstance(ev, Start):

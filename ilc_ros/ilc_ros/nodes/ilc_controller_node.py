@@ -49,10 +49,10 @@ class IlcControllerNode(FeedforwardFollower):
         self.create_subscription(Float64MultiArray, topics.FEEDFORWARD, self.on_feedforward,
                                  LATCHED_QOS)
         # raw=True: the stamp (and the feedback's efforts) read straight from the CDR.
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
-                                 raw=True)
-        self.create_subscription(JointState, topics.EFFORT_FB, self.on_feedback, STATE_QOS,
-                                 raw=True)
+        for topic, cb in ((topics.JOINT_STATES, self.on_state),
+                          (topics.EFFORT_FB, self.on_feedback)):
+            sub = self.create_subscription(JointState, topic, cb, STATE_QOS, raw=True)
+            self.link(topic, sub.get_publisher_count)
         self.create_timer(0.05, self._check_end, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def on_feedforward(self, msg: Float64MultiArray) -> None:

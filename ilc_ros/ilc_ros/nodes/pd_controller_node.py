@@ -21,7 +21,9 @@ class PdControllerNode(TrialFollower):
     """The PD feedback of ``controller.*``; see :class:`ilc_ros.core.controllers.PDController`."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("pd_controller", ["controller", "safety"], topics.EFFORT_FB, **kwargs)
+        # readers: the mixer and the ILC node (which learns from the feedback)
+        super().__init__("pd_controller", ["controller", "safety"], topics.EFFORT_FB,
+                         readers=2, **kwargs)
         self.pd = build_pd(self.cfg)
         model = build_model(self.cfg)
         self.guard = self.state_guard(model)
@@ -29,8 +31,9 @@ class PdControllerNode(TrialFollower):
         self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
         self.homing = False
         # raw=True: admit_state parses the CDR in a third of rclpy's time.
-        self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
-                                 raw=True)
+        sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state,
+                                       STATE_QOS, raw=True)
+        self.link(topics.JOINT_STATES, sub.get_publisher_count)
 
     def accept(self, ev: Prepare, tr: TrialClock) -> bool:
         self.homing = ev.homing

@@ -44,7 +44,7 @@ class SimPlantNode(IlcNode):
             self.clock_pub = self.create_publisher(ClockMsg, topics.CLOCK, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         sub = self.create_subscription  # raw=True: the per-sample topics' CDR is read
-        sub(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS, raw=True)
+        self.cmds = sub(Float64MultiArray, topics.COMMANDS, self.on_command, STATE_QOS, raw=True)
         sub(JointTrajectory, topics.REFERENCE, self.on_reference, LATCHED_QOS)
         sub(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.create_service(Trigger, topics.RESET_SERVICE, self.on_reset)
@@ -78,7 +78,7 @@ class SimPlantNode(IlcNode):
             self.finish(0)
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
-        why = self.sim.reset()
+        why = self.sim.reset(self.js_pub.get_subscription_count(), self.cmds.get_publisher_count())
         resp.success, resp.message = why is None, why or f"trial {self.sim.trial} reset at q_d(0)"
         return resp
 
