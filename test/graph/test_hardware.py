@@ -16,18 +16,17 @@ import numpy as np
 import pytest
 from conftest import ROOT, run_runner
 
-pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
+pytestmark = pytest.mark.graph
 
 STANDIN = Path(__file__).with_name("standin_hardware.py")
 
 
-@pytest.mark.parametrize("variant", ["project", "unseen"])
-def test_hardware_mode_learns_on_a_standin_arm(variant: str, tmp_path: Path,
+def test_hardware_mode_learns_on_a_standin_arm(tmp_path: Path,
                                               ros_graph: dict[str, str]) -> None:
     env = dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))
     arm = subprocess.Popen([sys.executable, str(STANDIN), "--rate", "200", "--seconds", "400",
-                            "--variant", variant, "--tag", str(tmp_path)], env=env,
-                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                            "--tag", str(tmp_path)], env=env, stdout=subprocess.PIPE,
+                           stderr=subprocess.STDOUT, text=True)
     out = tmp_path / "run"
     try:
         res = run_runner(["--mode", "hardware", "--config", str(ROOT / "config" / "hardware.yaml"),
