@@ -21,7 +21,7 @@ import os
 import platform
 import resource
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["MIN_IDLE", "NODE_RTTIME_US", "IdleGuard", "MachineLimits", "apply_priority",
@@ -178,7 +178,6 @@ class MachineLimits:
     fifo_permitted: bool
     fifo_error: str = ""
     cpus: int = 1
-    notes: list[str] = field(default_factory=list)
 
     @classmethod
     def read(cls, priority: int = 1) -> MachineLimits:
