@@ -14,7 +14,9 @@ Prints, from one run on this machine:
   the plant, for each ``--rt-priorities`` value; under SCHED_FIFO both sleeping as the
   plant does and polling (the control that shows the kernel's starvation guard). The
   bare loops and the graph run under the same load (``--hogs``, ``--fuzz``). A stall
-  pattern at a fixed period is named as such.
+  pattern at a fixed period is named as such;
+* for the separate layout, its control: a bare three-process chain (plant -> pd -> mixer
+  -> plant) with no work in it (``scripts/bench_hops.py``), the same middleware and waits.
 
 The real-time figures count every sample of a trial: a sample the plant skipped (its
 tick came more than a period late, after a stall) is a sample without its command in
@@ -336,6 +338,17 @@ def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
                     b = bare[(prio, wait)] = json.loads(res.stdout)
                     print(f"bare 1 kHz loop {b['sched']:<17} {wait:<5} {d:g} s: {timing(b)}",
                           flush=True)
+            if "separate" in layouts:  # the separate layout's own control
+                for prio in prios:
+                    res = subprocess.run(
+                        [sys.executable, str(ROOT / "scripts" / "bench_hops.py"), "--duration",
+                         str(d), "--rt-priority", str(prio)], capture_output=True, text=True,
+                        check=True, env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
+                    h = json.loads(res.stdout.strip().splitlines()[-1])
+                    print(f"bare 3-process chain (plant -> pd -> mixer -> plant, no work) "
+                          f"rt-priority {prio:<2} {d:g} s: on time {100 * h['on_time']:6.2f} %  "
+                          f"latency p50 {h['latency_p50_ms']:.3f} p99 {h['latency_p99_ms']:.3f}"
+                          " ms", flush=True)
             for prio in prios:
                 for layout in layouts:
                     realtime_layout(a, tmp, layout, prio, domain, ref,

@@ -11,6 +11,9 @@ Order: PD and the mixer first, since a sample reaches their subscriptions first 
 are the critical path (the feedforward nodes answer one sample ahead); the manager last.
 The recorder runs in this process, not its own, because a reader in another process
 made every publish of the graph's one thread dearer (docs/design.md).
+
+The per-sample topics the process serves itself reach its own nodes in process
+(:mod:`ilc_ros.nodes._local`, like rclcpp's intra-process communication), and DDS as well.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from __future__ import annotations
 import importlib
 import sys
 
+from ilc_ros import topics
+from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import IlcNode, nodes_main
 from ilc_ros.runner import registry
 
@@ -41,6 +46,8 @@ def main(args: list[str] | None = None) -> int:
     mode = registry.TRAJECTORY if "--trajectory" in argv else \
         "hardware" if "--hardware" in argv else "sim"
     classes = _classes(mode, "--record" in argv, "--live" in argv)
+    if mode != registry.TRAJECTORY:  # (a JointTrajectoryController closes that loop)
+        _local.install(topics.SERVED_HARDWARE if mode == "hardware" else topics.SERVED_SIM)
     return nodes_main(classes, argv, banner="composed graph")
 
 

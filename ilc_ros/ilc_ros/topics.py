@@ -65,6 +65,12 @@ LATCHED_TOPICS = (REFERENCE, FEEDFORWARD, FEEDFORWARD_NEXT, TRUE_TRAJECTORY)
 #: time real-time answers) is left out: it would add a message per sample to the bag.
 RECORDED_TOPICS = tuple(t for t in TOPIC_TYPES if t != EFFORT_TOTAL)
 
+#: The per-sample topics a composed process serves itself, delivered in process to its own
+#: nodes (:mod:`ilc_ros.nodes._local`): in simulation the whole loop; on hardware the
+#: efforts and the stamped total (the state comes from the arm, the commands go to it).
+SERVED_SIM = (JOINT_STATES, EFFORT_ID, EFFORT_FB, EFFORT_ILC, COMMANDS, EFFORT_TOTAL)
+SERVED_HARDWARE = (EFFORT_ID, EFFORT_FB, EFFORT_ILC, EFFORT_TOTAL)
+
 
 def trajectory_recorded(trajectory_topic: str) -> dict[str, str]:
     """What a trial bag holds with ``hardware.interface: trajectory``: the arm's samples,

@@ -31,6 +31,7 @@ from ilc_ros.core.config import SCHEMA, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.model import RobotModel
 from ilc_ros.core.safety import StateGuard
+from ilc_ros.nodes import _local
 from ilc_ros.realtime import MIN_IDLE, NODE_RTTIME_US, IdleGuard, apply_priority, sleep_until
 from ilc_ros.transport.cdr import JointStateReader
 from ilc_ros.transport.messages import raw_joint_state
@@ -115,6 +116,30 @@ class IlcNode(Node):
         #: this node's CDR reader (its name-block memory is the node's own)
         self.cdr = JointStateReader()
 
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
+                         **kwargs: Any) -> Any:
+        """rclpy's publisher; on a topic this process serves, one that also posts in process
+        (:mod:`ilc_ros.nodes._local`)."""
+        pub = super().create_publisher(msg_type, topic, qos_profile, **kwargs)
+        bus = _local.BUS
+        return _local.ServedPublisher(pub, bus, topic) if bus is not None and bus.carries(topic) \
+            else pub
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Callable[[Any], None],
+                            qos_profile: Any, *, raw: bool = False, **kwargs: Any) -> Any:
+        """rclpy's subscription; a ``raw`` one to a topic this process serves is fed in
+        process instead (:mod:`ilc_ros.nodes._local`)."""
+        bus = _local.BUS
+        if bus is None or not raw or not bus.carries(topic):
+            return super().create_subscription(msg_type, topic, callback, qos_profile,
+                                               raw=raw, **kwargs)
+        bus.subscribe(topic, callback)
+        return _local.LocalSubscription(self, topic)
+
+    def wake_spin(self) -> None:
+        """End the executor's current wait: a callback gave this node a new deadline."""
+        _WAKER.wake()
+
     def reject(self, what: str, exc: Exception) -> None:
         """Count a rejected input and log it, at most once a second per input.
 
@@ -164,6 +189,13 @@ class IlcNode(Node):
             self.exit_code = code
 
 
+_WAKER = _local.Waker()
+
+#: Lockstep: messages delivered in process between two looks at DDS (about 50 samples):
+#: a zero-timeout executor dispatch costs 40-100 µs here, most of it a kernel sleep.
+BUS_BURST = 400
+
+
 def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     """Spin ``nodes`` on one EventsExecutor until every node has finished.
 
@@ -173,7 +205,10 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     which blocks in the kernel while there is none. With a paced node (the real-time
     plant) the slice ends :data:`WAKE_GUARD` before its next deadline; the loop then
     sleeps in the kernel until the deadline itself (:func:`~ilc_ros.realtime.sleep_until`),
-    dispatches what arrived meanwhile, and runs the node's paced action. It never polls
+    dispatches what arrived meanwhile, and runs the node's paced action. With a
+    :class:`~ilc_ros.nodes._local.LocalBus` (the composed layout) the messages posted in
+    process are delivered here, between the executor's waits: in lockstep in bursts of
+    :data:`BUS_BURST`, in real time right after the paced action. It never polls
     or busy-waits: under SCHED_FIFO a loop that does not sleep loses 50 ms of every
     second to the kernel's starvation guard, and ``RLIMIT_RTTIME`` kills it after a few
     seconds (:mod:`ilc_ros.realtime`). :class:`~ilc_ros.realtime.IdleGuard` makes the
@@ -188,25 +223,39 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     for n in nodes:
         ex.add_node(n)
     idle = IdleGuard()
+    bus = _local.BUS
+    if bus is not None:
+        bus.notify = _WAKER.wake
     try:
         while rclpy.ok() and any(n.exit_code is None for n in nodes):
+            if bus is not None and bus.queue:
+                # Lockstep's chain runs here sample after sample; in bursts, so that the
+                # executor still sees DDS (events, timers, the recorder's taps).
+                if bus.drain(BUS_BURST):
+                    ex.spin_until_future_complete(Future(), timeout_sec=0.0)
+                continue
             deadlines = [(d, n) for n in nodes if (d := n.next_deadline()) is not None]
             if not deadlines:
                 # Dispatches every event for 0.1 s inside the C++ loop: no per-callback
-                # Python loop overhead (measured ~20 % of a lockstep step). A fresh future
-                # each time: this executor keeps a done-callback on the future per call.
-                ex.spin_until_future_complete(Future(), timeout_sec=0.1)
+                # Python loop overhead (measured ~20 % of a lockstep step); a post to the
+                # bus, or a node's new deadline, ends the wait.
+                ex.spin_until_future_complete(_WAKER.wait(), timeout_sec=0.1)
                 continue
             due, node = min(deadlines, key=lambda x: x[0])
             rem = due - time.perf_counter()
             if rem > WAKE_GUARD:
-                ex.spin_until_future_complete(Future(), timeout_sec=min(rem - WAKE_GUARD, 0.05))
+                ex.spin_until_future_complete(_WAKER.wait(),
+                                              timeout_sec=min(rem - WAKE_GUARD, 0.05))
                 continue
             sleep_until(due)
-            # What came in during the last stretch (a command for the sample about to be
-            # integrated): dispatched now, without waiting; a zero timeout never blocks.
-            ex.spin_until_future_complete(Future(), timeout_sec=0.0)
+            if bus is None:
+                # What came in during the last stretch (a command for the sample about to
+                # be integrated): dispatched now, without waiting (40-340 µs here). With
+                # the bus the commands come through it, delivered already.
+                ex.spin_until_future_complete(Future(), timeout_sec=0.0)
             node.on_deadline()
+            if bus is not None:
+                bus.drain()  # the sample's whole chain, at once: PD, mixer, the command
             idle.check()
     finally:
         for n in nodes:

@@ -11,6 +11,8 @@ executor callback per message: their subscriptions live on a tap node no executo
 spins, and a steady timer takes whatever has queued (2 µs a message, against about 15 µs
 for an EventsExecutor callback), in the order the middleware received it. That is what
 lets the recorder share the composed graph's one thread (measured: see docs/benchmarks.md).
+In the composed layout, the topics the process serves itself reach the recorder in
+process (:mod:`ilc_ros.nodes._local`): a list append each, and no DDS reader.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ilc_ros import topics
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 from ilc_ros.recording.trials import BagFailed, Outcome, TrialBags, recorded_topics
@@ -66,7 +69,14 @@ class BagRecorderNode(IlcNode):
         # Never added to an executor: drain() takes its messages (see the module notes).
         self.tap = Node(f"{self.get_name()}_tap", context=self.context)
         self.taps: list[tuple[str, Any]] = []
+        #: what the nodes of this process served in process since the last drain
+        self.local: list[tuple[int, str, bytes]] = []
+        bus = _local.BUS
         for topic, ty in self.recorded.items():
+            if bus is not None and bus.carries(topic):
+                bus.subscribe(topic, lambda data, t=topic: self.local.append(
+                    (time.time_ns(), t, data)))
+                continue
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
                 EVENT_QOS if topic == topics.EVENTS else STATE_QOS)
             self.taps.append((topic, self.tap.create_subscription(
@@ -85,7 +95,7 @@ class BagRecorderNode(IlcNode):
 
     def drain(self) -> None:
         """Take every queued recorded message and write it, in the order received."""
-        got: list[tuple[int, str, bytes]] = []
+        got, self.local = self.local, []
         for topic, sub in self.taps:
             take, ty = sub.handle.take_message, sub.msg_type
             while (item := take(ty, True)) is not None:

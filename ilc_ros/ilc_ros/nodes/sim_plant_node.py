@@ -29,7 +29,6 @@ from ilc_ros.transport.messages import feedforward_msg, reference_from_msg
 
 class SimPlantNode(IlcNode):
     """The plant of ``plant.*`` at ``trial.rate``; the protocol is :class:`SimSession`'s."""
-
     def __init__(self, **kwargs: object) -> None:
         super().__init__("sim_plant", ["plant", "trial", "graph", "seed"], **kwargs)
         if self.mode == "hardware":
@@ -68,10 +67,9 @@ class SimPlantNode(IlcNode):
             self.events.publish(ev_.Started(ev.trial).to_msg())
             if self.mode == "lockstep":
                 self.publish_sample(0)
-            else:
-                # A full collection stalls the 1 kHz loop for ms: collect between trials.
-                gc.collect()
+            else:  # (collected at the reset); sample 0 is due: end the executor's wait
                 gc.disable()
+                self.wake_spin()
         elif isinstance(ev, ev_.Abort):
             self.end_trial("aborted")
         elif isinstance(ev, ev_.Shutdown):
@@ -79,6 +77,8 @@ class SimPlantNode(IlcNode):
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
         why = self.sim.reset(self.js_pub.get_subscription_count(), self.cmds.get_publisher_count())
+        if self.mode == "realtime":  # a 30 ms collection, here, not at the start
+            gc.collect()
         resp.success, resp.message = why is None, why or f"trial {self.sim.trial} reset at q_d(0)"
         return resp
 
