@@ -43,6 +43,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RUNNER = ROOT / "scripts" / "run_experiment.py"
+#: The bare loop's work per tick [s] in the control beside the graph: about what the
+#: composed graph's thread computes per sample here (the tick and the sample's chain).
+BARE_WORK = 4e-4
 
 
 #: The real-time floors, per layout (issue #10: default flags, recording on).
@@ -95,7 +98,8 @@ def recorder_installed() -> bool:
     return (Path(sys.executable).parent / "bag_recorder_node").exists()
 
 
-def baseline(duration: float, priority: int = 20, wait: str = "sleep") -> dict:
+def baseline(duration: float, priority: int = 20, wait: str = "sleep",
+             work: float = 0.0) -> dict:
     """A bare 1 kHz loop for ``duration`` [s] in this process: what the machine allows.
 
     ``wait="sleep"`` sleeps in the kernel to each tick as the plant's spin loop does
@@ -104,7 +108,10 @@ def baseline(duration: float, priority: int = 20, wait: str = "sleep") -> dict:
     under SCHED_FIFO it loses about 50 ms a second while a normal task waits). A tick
     more than a period late skips the ticks it missed, and
     :class:`~ilc_ros.core.timing.TickStats` scores it as it scores the plant, every tick
-    counting as answered at once. ``priority`` 0 is normal scheduling.
+    counting as answered at once. ``priority`` 0 is normal scheduling. ``work`` [s]:
+    computing after each tick, as the composed graph's one thread does (its tick and the
+    sample's chain: about 0.4 ms here), so that the loop is as exposed as the graph to
+    whatever takes a busy CPU away (a host's steal time).
     """
     from ilc_ros.core.timing import TickStats
     from ilc_ros.realtime import IdleGuard, apply_priority, sleep_until
@@ -125,12 +132,17 @@ def baseline(duration: float, priority: int = 20, wait: str = "sleep") -> dict:
         missed = stats.catch_up(now - due, i)
         i += missed + 1
         stats.published(i * period_ns, now)
-        stats.answer(i * period_ns, now)
+        if work > 0:
+            end, x = now + work, 0.0
+            while time.perf_counter() < end:
+                x += 1.0  # arithmetic, like the chain's Python: no syscall, no sleep
+        stats.answer(i * period_ns, time.perf_counter())
         due += (missed + 1) * period
         if wait == "sleep":
             idle.check()
     stats.tick(i * period_ns)
-    return dict(stats.report(), sched=sched.split(",")[0], wait=wait)
+    return dict(stats.report(), sched=sched.split(",")[0],
+                wait=wait if work <= 0 else f"{wait}+{work * 1e3:g}ms")
 
 
 def wakeup(periods: int = 3000, priority: int = 20) -> list[str]:
@@ -251,6 +263,8 @@ def main() -> int:
                     help="only the wake-up latencies of the ways to wait (3,000 periods)")
     ap.add_argument("--wait", choices=("sleep", "poll"), default="sleep",
                     help="--baseline: how the bare loop waits for its tick")
+    ap.add_argument("--work", type=float, default=0.0,
+                    help="--baseline: computing after each tick [s] (0: none)")
     ap.add_argument("--rt-priority", type=int, default=20,
                     help="--baseline: SCHED_FIFO priority (0: normal scheduling)")
     ap.add_argument("--rt-priorities", default="20,0",
@@ -264,7 +278,7 @@ def main() -> int:
                          "/effort_controller/commands")
     a = ap.parse_args()
     if a.baseline:
-        print(json.dumps(baseline(a.duration, a.rt_priority, a.wait)))
+        print(json.dumps(baseline(a.duration, a.rt_priority, a.wait, a.work)))
         return 0
     if a.wakeup:
         print("\n".join(wakeup(priority=a.rt_priority)))
@@ -329,15 +343,16 @@ def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
         try:
             bare: dict[tuple[int, str], dict] = {}
             for prio in prios:
-                for wait in ("sleep", "poll") if prio > 0 else ("sleep",):
+                for wait, work in ([("sleep", 0.0), ("poll", 0.0), ("sleep", BARE_WORK)]
+                                   if prio > 0 else [("sleep", 0.0), ("sleep", BARE_WORK)]):
                     # in a child: its scheduling must not leak into this process
                     res = subprocess.run(
                         [sys.executable, __file__, "--baseline", "--duration", str(d),
-                         "--rt-priority", str(prio), "--wait", wait],
+                         "--rt-priority", str(prio), "--wait", wait, "--work", str(work)],
                         capture_output=True, text=True, check=True)
-                    b = bare[(prio, wait)] = json.loads(res.stdout)
-                    print(f"bare 1 kHz loop {b['sched']:<17} {wait:<5} {d:g} s: {timing(b)}",
-                          flush=True)
+                    b = bare[(prio, wait if not work else "work")] = json.loads(res.stdout)
+                    print(f"bare 1 kHz loop {b['sched']:<17} {b['wait']:<5} {d:g} s: "
+                          f"{timing(b)}", flush=True)
             if "separate" in layouts:  # the separate layout's own control
                 for prio in prios:
                     res = subprocess.run(

@@ -24,15 +24,22 @@ def test_sleep_until_a_past_deadline_returns_at_once() -> None:
     assert time.perf_counter() - t0 < 0.05
 
 
-def test_idle_guard_sleeps_only_when_the_thread_did_not_block() -> None:
-    guard = IdleGuard(min_idle=1e-4)
+def test_idle_guard_sleeps_only_when_the_thread_did_not_block_for_max_busy() -> None:
+    guard = IdleGuard(min_idle=1e-4, max_busy=5e-3)
     time.sleep(1e-3)  # blocked: nothing to do
     guard.check()
     assert guard.forced == 0
-    end = time.perf_counter() + 2e-3
-    while time.perf_counter() < end:  # never blocked since: it must sleep
+    end = time.perf_counter() + 1e-3
+    while time.perf_counter() < end:  # busy, but for less than max_busy: no sleep
         pass
     guard.check()
+    assert guard.forced == 0
+    end = time.perf_counter() + 6e-3
+    while time.perf_counter() < end:  # never blocked for max_busy: it must sleep
+        pass
+    guard.check()
+    assert guard.forced == 1
+    guard.check()  # that sleep was a block: the clock starts again
     assert guard.forced == 1
 
 

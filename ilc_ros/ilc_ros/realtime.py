@@ -24,13 +24,15 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["MIN_IDLE", "NODE_RTTIME_US", "IdleGuard", "MachineLimits", "apply_priority",
-           "drop_priority", "sleep_until"]
+__all__ = ["MAX_BUSY", "MIN_IDLE", "NODE_RTTIME_US", "IdleGuard", "MachineLimits",
+           "apply_priority", "drop_priority", "lock_memory", "sleep_until"]
 
-#: A SCHED_FIFO thread that did not block since its last deadline sleeps this long [s]
-#: after it, so that it never runs a whole second without blocking (RLIMIT_RTTIME) and
-#: normal tasks always get some of every period (the starvation guard never fires).
+#: A SCHED_FIFO thread that did not block for :data:`MAX_BUSY` sleeps this long [s], so
+#: that it never runs a whole second without blocking (RLIMIT_RTTIME) and normal tasks
+#: always get some of the CPU (the starvation guard never fires).
 MIN_IDLE = 1e-4
+#: The longest a real-time loop may run without blocking [s] (ten periods at 1 kHz).
+MAX_BUSY = 0.01
 
 #: RLIMIT_RTTIME soft limit [µs] of real-time-scheduled nodes (SIGXCPU; hard limit twice).
 NODE_RTTIME_US = 5_000_000
@@ -79,30 +81,35 @@ def sleep_until(deadline: float) -> None:
 
 
 class IdleGuard:
-    """Makes sure a real-time thread blocks at least once per period.
+    """Makes sure a real-time thread never runs :attr:`max_busy` without blocking.
 
     :meth:`check` after each deadline's work: if the thread made no voluntary context
-    switch since the last check (it was late, or the executor always had work), it sleeps
-    :data:`MIN_IDLE`. One ``getrusage`` per period (about 1 µs).
+    switch for ``max_busy`` [s] (it was late period after period, or the executor always
+    had work), it sleeps ``min_idle``. A loop on time blocks every period, in its sleep
+    to the deadline, and never pays it. (Sleeping after every period that did not block
+    added 0.1-0.25 ms to a period already late, and the next one came late too.) One
+    ``getrusage`` per period (about 1 µs).
     """
 
-    def __init__(self, min_idle: float = MIN_IDLE) -> None:
-        self.min_idle = min_idle
+    def __init__(self, min_idle: float = MIN_IDLE, max_busy: float = MAX_BUSY) -> None:
+        self.min_idle, self.max_busy = min_idle, max_busy
         self.forced = 0  # how often it had to sleep
         self._switches = self._count()
+        self._since = time.perf_counter()  # when the thread was last seen to have blocked
 
     @staticmethod
     def _count() -> int:
         return resource.getrusage(resource.RUSAGE_THREAD).ru_nvcsw
 
     def check(self) -> None:
-        """Sleep :attr:`min_idle` unless the thread blocked since the last call."""
+        """Sleep :attr:`min_idle` if the thread has not blocked for :attr:`max_busy`."""
         now = self._count()
-        if now == self._switches:
+        if now != self._switches:
+            self._switches, self._since = now, time.perf_counter()
+        elif time.perf_counter() - self._since >= self.max_busy:
             self.forced += 1
             time.sleep(self.min_idle)
-            now = self._count()
-        self._switches = now
+            self._switches, self._since = self._count(), time.perf_counter()
 
 
 def apply_priority(priority: int, cpu_limit_us: int) -> str:
@@ -120,7 +127,32 @@ def apply_priority(priority: int, cpu_limit_us: int) -> str:
     except (OSError, AttributeError, ValueError) as exc:
         return f"SCHED_FIFO {priority} refused ({exc}); normal scheduling"
     return (f"SCHED_FIFO priority {priority}, sleeping to each deadline, killed after "
-            f"{cpu_limit_us / 1e6:g} s without blocking")
+            f"{cpu_limit_us / 1e6:g} s without blocking, {lock_memory()}")
+
+
+_MCL_CURRENT, _MCL_FUTURE, _MCL_ONFAULT = 1, 2, 4  # <sys/mman.h>
+
+
+def lock_memory() -> str:
+    """Keep this process's pages in RAM (``mlockall``, as they are touched); what happened.
+
+    A page of a real-time process that the kernel reclaims costs a major fault, of
+    milliseconds, when the loop next touches it. This machine's kernel runs DAMON with a
+    ``pageout`` scheme (cold pages sampled every 0.5 s and paged out): the plant woke
+    1.5-4.4 ms late at a fixed 0.5 s phase, a percent of a trial's samples, until its
+    memory was locked. ``MCL_ONFAULT`` locks pages when first touched, so address space
+    that is only reserved (thread stacks, shared-memory segments) is not filled in.
+    """
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        if libc.mlockall(_MCL_CURRENT | _MCL_FUTURE | _MCL_ONFAULT) == 0:
+            return "memory locked"
+        err = ctypes.get_errno()
+    except (OSError, AttributeError) as exc:
+        return f"memory not locked ({exc})"
+    soft = resource.getrlimit(resource.RLIMIT_MEMLOCK)[0]
+    limit = "unlimited" if soft == resource.RLIM_INFINITY else f"{soft >> 10} KiB"
+    return f"memory not locked ({os.strerror(err)}; RLIMIT_MEMLOCK {limit})"
 
 
 def drop_priority() -> None:

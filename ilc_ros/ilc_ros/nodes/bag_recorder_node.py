@@ -42,8 +42,10 @@ _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": C
           "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,
           "trajectory_msgs/msg/JointTrajectory": JointTrajectory}
 #: Period of the bulk take [s]: at a lockstep rate of 7,000 samples/s, 70 per topic, far
-#: inside the 2,000-deep history of the per-sample topics.
-DRAIN_PERIOD = 0.01
+#: inside the 2,000-deep history of the per-sample topics. In real time on the composed
+#: graph's thread, 2 ms: a take of 10 ms of samples held the thread for 0.5-0.9 ms, and
+#: the plant's tick after it came late.
+DRAIN_PERIOD = {"lockstep": 0.01, "realtime": 0.002, "hardware": 0.002}
 
 
 class BagRecorderNode(IlcNode):
@@ -82,7 +84,7 @@ class BagRecorderNode(IlcNode):
             self.taps.append((topic, self.tap.create_subscription(
                 _TYPES[ty], topic, _untaken, qos, raw=True)))
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
-        self.steady_timer(DRAIN_PERIOD, self.tick)
+        self.steady_timer(DRAIN_PERIOD[self.mode] if bus is not None else 0.01, self.tick)
 
     def open_bag(self, path: Path, trial: int) -> OffloadedBag:
         return OffloadedBag(self.worker, path, self.recorded, self.config_yaml,
