@@ -28,7 +28,7 @@ from typing import Any
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
 
-__all__ = ["FeedProcess", "serve", "cost_line"]
+__all__ = ["FeedProcess", "Decimator", "serve", "cost_line"]
 
 #: Batches (one per take, 10 ms of lockstep) held for a child that lags: about 5 s.
 MAX_BATCHES = 500
@@ -122,6 +122,29 @@ class FeedProcess:
         cpu = usage.ru_utime + usage.ru_stime
         self.inp.close()
         return cpu
+
+
+class Decimator:
+    """Which messages the view takes: every ``k``-th sample, on the stamp grid.
+
+    Stamped per-sample topics keep the samples whose stamp is a multiple of ``k`` periods
+    of ``period_ns`` [ns], so all streams keep the same ones; the commands (no stamp)
+    every ``k``-th in order; anything else all.
+    """
+
+    def __init__(self, k: int, period_ns: int) -> None:
+        self.k, self.period_ns, self.commands = k, period_ns, 0
+
+    def keep(self, topic: str, data: bytes) -> bool:
+        """Whether the view takes this message of ``topic`` (CDR ``data``)."""
+        if self.k <= 1:
+            return True
+        if topic in _STAMPED:
+            return (_stamp(data) or 0) // self.period_ns % self.k == 0
+        if topic == topics.COMMANDS:
+            self.commands += 1
+            return self.commands % self.k == 0
+        return True
 
 
 def cost_line(callbacks: float, thread: float, child: float, taken: int) -> str:

@@ -38,6 +38,7 @@ from ilc_ros.transport.messages import raw_joint_state
 
 __all__ = [
     "STATE_QOS", "LATCHED_QOS", "EVENT_QOS", "MODES", "IlcNode", "spin_nodes", "node_main",
+    "untaken",
 ]
 
 MODES = ("lockstep", "realtime", "hardware")
@@ -190,6 +191,10 @@ class IlcNode(Node):
 
 
 _WAKER = _local.Waker()
+
+
+def untaken(data: bytes) -> None:
+    """The callback of a tap's subscriptions, which are taken in bulk, never dispatched."""
 
 #: Lockstep: messages delivered in process between two looks at DDS (about 50 samples):
 #: a zero-timeout executor dispatch costs 40-100 µs here, most of it a kernel sleep.

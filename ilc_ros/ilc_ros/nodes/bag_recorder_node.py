@@ -33,7 +33,7 @@ from ilc_ros import topics
 from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.nodes import _local
-from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run, untaken
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 from ilc_ros.recording.trials import BagFailed, Outcome, TrialBags, recorded_topics
 from ilc_ros.transport.protocol import Ready, Shutdown, parse_event
@@ -82,7 +82,7 @@ class BagRecorderNode(IlcNode):
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
                 EVENT_QOS if topic == topics.EVENTS else STATE_QOS)
             self.taps.append((topic, self.tap.create_subscription(
-                _TYPES[ty], topic, _untaken, qos, raw=True)))
+                _TYPES[ty], topic, untaken, qos, raw=True)))
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         self.steady_timer(DRAIN_PERIOD[self.mode] if bus is not None else 0.01, self.tick)
 
@@ -128,10 +128,6 @@ class BagRecorderNode(IlcNode):
     def tick(self) -> None:
         self.drain()
         self.emit(self.bags.due(time.monotonic()))
-
-
-def _untaken(data: bytes) -> None:
-    """The tap's subscriptions are drained, never dispatched."""
 
 
 def main(args: list[str] | None = None) -> None:

@@ -5,8 +5,9 @@ This node only takes the graph's messages raw (CDR) and hands them in batches to
 view (foxglove-sdk), on the other core. A per-sample topic is subscribed (best effort)
 only while a client takes a channel made from it; the subscriptions live on a tap node
 no executor spins, and a steady timer takes what has queued, in bulk, in the order
-received (as the recorder does). With ``live.progress`` the child also writes the
-running trial's progress to ``<manager.out_dir>/logs/progress.json`` (the runner's line).
+received (as the recorder does); a topic the composed process serves itself comes in
+process instead (:mod:`ilc_ros.nodes._local`). With ``live.progress`` the child also
+writes the running trial's progress to ``<manager.out_dir>/logs/progress.json``.
 """
 
 from __future__ import annotations
@@ -26,16 +27,14 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.core.model import resolve_package_uri
-from ilc_ros.live.worker import FeedProcess, cost_line
-from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run
-from ilc_ros.transport.cdr import cdr_stamp_ns
+from ilc_ros.live.worker import Decimator, FeedProcess, cost_line
+from ilc_ros.nodes import _local
+from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run, untaken
 
 #: Period of the bulk take [s]: lockstep (one take of ~70 samples), and real time, where
 #: the take shares the plant's thread in the composed layout and must stay short.
 DRAIN_PERIOD = {"lockstep": 0.01, "realtime": 0.002, "hardware": 0.002}
-#: How often [s] the subscriptions follow what the clients take.
-RETAP = 0.1
-_STAMPED = {topics.JOINT_STATES, topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC}
+RETAP = 0.1  #: how often [s] the subscriptions follow what the clients take
 #: The samples best effort: the writers keep no history and await no acknowledgement for
 #: the view (a reliable reader made every publish pay for it), and what the view cannot
 #: take in time it loses, not the graph. 500 deep: 5 takes' worth in lockstep.
@@ -55,11 +54,11 @@ class LiveViewNode(IlcNode):
         self.progress = progress = bool(p("live.progress", False, ParameterDescriptor(
             description="write logs/progress.json for the runner's line")).value)
         out = str(p("manager.out_dir", "", ParameterDescriptor(description="run directory")).value)
-        # Every k-th sample (on the stamp grid, so all streams keep the same samples): a
-        # plot needs no 1 kHz, and each message costs the view's process and the client.
+        # Every k-th sample: a plot needs no 1 kHz, and each message costs the view.
         rate, live_rate = self.cfg["trial"]["rate"], self.cfg["live"]["rate"]
-        self.k = max(1, round(rate / live_rate)) if live_rate > 0 else 1
-        self.period_ns, self.commands = round(1e9 / rate), 0
+        self.period_ns = round(1e9 / rate)
+        self.keep = Decimator(max(1, round(rate / live_rate)) if live_rate > 0 else 1,
+                              self.period_ns).keep
         self.feed = FeedProcess({
             "joints": self.joints, "address": address, "period_ns": self.period_ns,
             "urdf": str(resolve_package_uri(self.cfg["robot"]["urdf"])),
@@ -68,6 +67,7 @@ class LiveViewNode(IlcNode):
             self.get_logger().info(f"Foxglove server on ws://{address} (port {self.feed.port})")
         self.tap = Node(f"{self.get_name()}_tap", context=self.context)
         self.taps: dict[str, Any] = {}
+        self.local, self.heard = set[str](), set[str]()  # served topics: taken now, ever
         self.batch: list[tuple[str, bytes, int]] = []
         self.retapped = 0.0
         self.cpu_start, self.cpu, self.taken = time.thread_time(), 0.0, 0
@@ -90,29 +90,33 @@ class LiveViewNode(IlcNode):
         need = (self.feed.sources() | {topics.REFERENCE}) - {topics.EVENTS}
         if self.progress:
             need.add(topics.JOINT_STATES)
-        for topic in need - set(self.taps):
+        bus = _local.BUS
+        served = {t for t in need if bus is not None and bus.carries(t)}
+        for topic in served - self.heard:
+            self.heard.add(topic)
+            bus.subscribe(topic, lambda data, t=topic: self.on_local(t, data))  # type: ignore
+        self.local = served
+        for topic in need - served - set(self.taps):
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else VIEW_QOS
             self.taps[topic] = self.tap.create_subscription(
-                _TYPES.get(topic, JointState), topic, _untaken, qos, raw=True)
-        for topic in set(self.taps) - need:
+                _TYPES.get(topic, JointState), topic, untaken, qos, raw=True)
+        for topic in set(self.taps) - (need - served):
             self.tap.destroy_subscription(self.taps.pop(topic))
+
+    def on_local(self, topic: str, data: bytes) -> None:
+        if topic in self.local and self.keep(topic, data):
+            self.batch.append((topic, data, time.time_ns()))
+            self.taken += 1
 
     def drain(self) -> None:
         """Take every queued message, in the order received, into the batch."""
-        got = self.batch
+        got, keep = self.batch, self.keep
         start = len(got)
-        k, period = self.k, self.period_ns
         for topic, sub in self.taps.items():
             take, ty = sub.handle.take_message, sub.msg_type
-            stamped = topic in _STAMPED
             while (item := take(ty, True)) is not None:
-                if k > 1 and stamped and (cdr_stamp_ns(item[0]) // period) % k:
-                    continue
-                if k > 1 and topic == topics.COMMANDS:  # one a sample, in order; no stamp
-                    self.commands += 1
-                    if self.commands % k:
-                        continue
-                got.append((topic, item[0], int(item[1].get("received_timestamp") or 0)))
+                if keep(topic, item[0]):
+                    got.append((topic, item[0], int(item[1].get("received_timestamp") or 0)))
         if len(got) > start:
             got[start:] = sorted(got[start:], key=itemgetter(2))
             self.taken += len(got) - start
@@ -139,10 +143,6 @@ class LiveViewNode(IlcNode):
         self.drain()
         self.flush()
         self.cpu += time.thread_time() - t0
-
-
-def _untaken(data: bytes) -> None:
-    """The tap's subscriptions are drained, never dispatched."""
 
 
 def main(args: list[str] | None = None) -> None:
