@@ -17,7 +17,7 @@ import numpy as np
 
 from ilc_ros.core.config import load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.runner.options import MODES, Options, parse_args
+from ilc_ros.runner.options import MODES, Options, default_layout, parse_args
 from ilc_ros.runner.progress import print_table2, progress_line
 
 __all__ = ["main", "parse_args", "MODES"]
@@ -92,6 +92,8 @@ def _settle(opts: Options) -> tuple[dict[str, Any], Options]:
         assert opts.config is not None  # parse_args insists on one of the two
         cfg = load_config(opts.config, overrides)
         opts = opts.with_(mode=opts.mode or "lockstep")
+    if opts.processes is None:
+        opts = opts.with_(processes=default_layout(str(opts.mode)))
     if opts.iterations is not None:
         cfg["trial"]["iterations"] = opts.iterations
     if opts.duration is not None:

@@ -7,7 +7,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-__all__ = ["MODES", "LAYOUTS", "Options", "parse_args"]
+__all__ = ["MODES", "LAYOUTS", "Options", "default_layout", "parse_args"]
 
 MODES = ("offline", "lockstep", "realtime", "hardware")
 LAYOUTS = ("separate", "composed")
@@ -28,7 +28,7 @@ class Options:
     seed: int | None = None
     out: Path | None = None
     overrides: tuple[str, ...] = field(default_factory=tuple)
-    processes: str = "separate"
+    processes: str | None = None  #: None until the mode settles it (default_layout)
     domain_id: int | None = None
     discovery_range: str = "localhost"
     no_record: bool = False
@@ -68,8 +68,9 @@ def _parser() -> argparse.ArgumentParser:
                     help="run directory (default runs/<name>-<mode>-<time>)")
     ap.add_argument("--set", dest="overrides", action="append", default=[],
                     metavar="SECTION.KEY=VALUE", help="override one config key (repeatable)")
-    ap.add_argument("--processes", choices=LAYOUTS, default="separate",
-                    help="graph layout: one process per node, or all in one process")
+    ap.add_argument("--processes", choices=LAYOUTS, default=None,
+                    help="graph layout: one process per node, or all in one process "
+                         "(default: composed in realtime, separate otherwise)")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS_DOMAIN_ID (default: a free one)")
     ap.add_argument("--discovery-range", choices=("localhost", "subnet"), default="localhost",
@@ -86,6 +87,12 @@ def _parser() -> argparse.ArgumentParser:
                     metavar="HOST:PORT", help="graph modes: stream the run to Foxglove "
                     "(WebSocket; default 127.0.0.1:8765); layout foxglove/ilc_ros.json")
     return ap
+
+
+def default_layout(mode: str) -> str:
+    """The layout of a run that names none: ``composed`` in real time, where only it holds
+    1 kHz on 2 cores (docs/benchmarks.md), ``separate`` (as ``ros2 run``) otherwise."""
+    return "composed" if mode == "realtime" else "separate"
 
 
 def parse_args(argv: list[str] | None = None) -> Options:
