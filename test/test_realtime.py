@@ -6,9 +6,10 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
-from ilc_ros.realtime import IdleGuard, MachineLimits, apply_priority, sleep_until
+from ilc_ros.realtime import IdleGuard, MachineLimits, _damon_pageout, apply_priority, sleep_until
 
 
 def test_sleep_until_never_returns_before_the_deadline() -> None:
@@ -88,3 +89,30 @@ def test_a_helper_process_drops_the_real_time_policy() -> None:
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert res.stdout.startswith("SCHED_FIFO priority 10")
+
+
+def test_damon_pageout_is_read_from_a_running_context_with_that_action(tmp_path: Path) -> None:
+    kd = tmp_path / "0"
+    (kd / "contexts" / "0" / "schemes" / "0").mkdir(parents=True)
+    (kd / "state").write_text("on\n")
+    action = kd / "contexts" / "0" / "schemes" / "0" / "action"
+    action.write_text("pageout\n")
+    assert _damon_pageout(str(tmp_path))
+    action.write_text("stat\n")
+    assert not _damon_pageout(str(tmp_path))
+    action.write_text("pageout\n")
+    (kd / "state").write_text("off\n")
+    assert not _damon_pageout(str(tmp_path))
+    assert not _damon_pageout(str(tmp_path / "missing"))
+
+
+def test_lock_memory_locks_what_the_process_touches() -> None:
+    code = ("from ilc_ros.realtime import lock_memory; print(lock_memory()); "
+            "import numpy; a = numpy.ones(1 << 20); "  # 8 MB touched after the lock
+            "print([l for l in open('/proc/self/status') if l.startswith('VmLck')][0])")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.splitlines()
+    if out[0] == "memory locked":
+        assert int(out[1].split()[1]) >= 8 * 1024  # kB: MCL_FUTURE covers new pages too
+    else:  # refused (no CAP_IPC_LOCK and a small RLIMIT_MEMLOCK): said, with the limit
+        assert out[0].startswith("memory not locked (") and "RLIMIT_MEMLOCK" in out[0]

@@ -171,6 +171,19 @@ def _read_int(path: str) -> int | None:
         return None
 
 
+def _damon_pageout(root: str = "/sys/kernel/mm/damon/admin/kdamonds") -> bool:
+    """Whether a running DAMON context has a ``pageout`` scheme (see :func:`lock_memory`)."""
+    try:
+        for kd in Path(root).iterdir():
+            if (kd / "state").is_file() and (kd / "state").read_text().strip() == "on" and \
+                    any(a.read_text().strip() == "pageout"
+                        for a in kd.glob("contexts/*/schemes/*/action")):
+                return True
+    except OSError:
+        return False
+    return False
+
+
 def _kernel_version(release: str) -> tuple[int, int]:
     parts = release.split(".")
     try:
@@ -200,6 +213,8 @@ class MachineLimits:
         Why not, if it may not.
     cpus : int
         CPUs this process may run on.
+    pageout : bool
+        A DAMON scheme pages out memory it finds cold (real-time nodes lock theirs).
     """
 
     kernel: str
@@ -210,6 +225,7 @@ class MachineLimits:
     fifo_permitted: bool
     fifo_error: str = ""
     cpus: int = 1
+    pageout: bool = False
 
     @classmethod
     def read(cls, priority: int = 1) -> MachineLimits:
@@ -229,7 +245,7 @@ class MachineLimits:
                    rt_period_us=_read_int("/proc/sys/kernel/sched_rt_period_us"),
                    rttime_us=None if soft == resource.RLIM_INFINITY else soft,
                    fifo_permitted=permitted, fifo_error=why,
-                   cpus=len(os.sched_getaffinity(0)))
+                   cpus=len(os.sched_getaffinity(0)), pageout=_damon_pageout())
 
     def guard(self) -> str:
         """The kernel's starvation guard, in words."""
@@ -260,9 +276,10 @@ class MachineLimits:
         rttime = f"{self.rttime_us / 1e6:g} s" if self.rttime_us is not None else "unlimited"
         sched = (f"SCHED_FIFO {priority}, each node sleeping to its deadlines"
                  if priority > 0 and self.fifo_permitted else "normal scheduling")
+        damon = "; DAMON pages out cold memory (nodes lock theirs)" if self.pageout else ""
         return (f"real time: {sched}; {self.guard()}; sched_rt_runtime_us "
                 f"{self.rt_runtime_us} of {self.rt_period_us}; RLIMIT_RTTIME here {rttime} "
-                f"(nodes: {node_limit_us / 1e6:g} s); {self.cpus} CPUs")
+                f"(nodes: {node_limit_us / 1e6:g} s); {self.cpus} CPUs{damon}")
 
     def summary(self, priority: int) -> dict[str, object]:
         """The limits as plain data, for summary.json."""
@@ -270,4 +287,5 @@ class MachineLimits:
                 "sched_rt_runtime_us": self.rt_runtime_us,
                 "sched_rt_period_us": self.rt_period_us, "rlimit_rttime_us": self.rttime_us,
                 "fifo_permitted": self.fifo_permitted, "cpus": self.cpus,
+                "damon_pageout": self.pageout,
                 "rt_priority": priority if self.fifo_permitted else 0}
