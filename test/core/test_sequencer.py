@@ -301,10 +301,11 @@ def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> 
     seq, _, _ = make("hardware")
     assert seq.tick() == [] and seq.state is State.IDLE  # no sample from the arm yet
     q0 = seq.exp.ref.q[0] + 0.2
+    seq.book.memory[0] = 0.3  # a learned start: not what homing holds
     seq.on_sample(1000 * NS, q0, np.zeros(4))
     (phase,) = seq.tick()
     assert isinstance(phase, act.PublishPhase)
-    np.testing.assert_allclose(phase.memory[-1], seq.book.memory[0])  # blends to tau_ilc[0]
+    np.testing.assert_array_equal(phase.memory, 0.0)  # no static correction yet
     (prep,) = sent(seq.tick())
     assert isinstance(prep, evt.Prepare) and prep.homing and seq.hw.attempts == 1
     lead = round(seq.cfg["hardware"]["start_lead"] * NS)

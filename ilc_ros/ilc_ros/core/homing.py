@@ -109,10 +109,10 @@ class HardwarePhase:
                                     self.hw["settle_velocity"], self.hw["settle_time"])
         self.samples: list[tuple[int, FloatArray]] = []
         self.n_home = 0
-        # Static correction of the hold: after a homing move that ended at rest outside
-        # the tolerance, Kp times its remaining error (gravity and payload the model lacks)
-        # so that the next move settles within a few encoder counts; cleared once one
-        # settles (the memory's first sample then holds the arm, see homing_feedforward).
+        # Static correction of the hold: Kp times the error of a homing move that ended at
+        # rest outside the tolerance (gravity and payload the model lacks), added to the
+        # next moves' hold so that they settle within a few encoder counts. The error is
+        # that of the pose q_d(0), the same for every trial: kept for the whole run.
         self.kp = np.asarray(cfg["controller"]["kp"], dtype=np.float64)
         self.offset = np.zeros(exp.n)
 
@@ -151,24 +151,23 @@ class HardwarePhase:
         self.homing, self.attempts = True, self.attempts + 1
         return knots, self.n_home
 
-    def homing_feedforward(self, tau0: FloatArray) -> FloatArray:
+    def homing_feedforward(self) -> FloatArray:
         """The learned feedforward the homing phase plays: (n_home, n) [N·m].
 
-        It blends from 0 to ``tau0`` (the memory's first sample) along the move's own
-        quintic profile and holds it while the arm settles. The arm then comes to rest
-        under the very law that starts the trial (ID + PD + learned sample 0), not under
-        PD plus gravity alone, whose static error from unmodelled payload and friction
-        (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
-        undo: it is the trial's initial condition.
+        It blends from 0 to the static correction along the move's own quintic profile
+        and holds it while the arm settles: the arm comes to rest at q_d(0) under ID, PD
+        and the correction. Not the memory's first sample: that is the start of the
+        learned trial, not a holding torque (eq. 33 starts at speed, so after trial 0 it
+        holds the push that accelerates the arm from rest; held still it left the
+        stand-in arms 40-45 mrad off q_d(0), and hunting by a velocity count, so no
+        homing move settled within a few counts and none corrected the error).
         """
-        tau0 = np.asarray(tau0, dtype=np.float64) + self.offset
-        blend = QuinticMove(np.zeros_like(tau0), tau0, self.hw["home_time"])
+        blend = QuinticMove(np.zeros_like(self.offset), self.offset, self.hw["home_time"])
         return blend.evaluate(np.arange(self.n_home) / self.exp.rate)[0]
 
     def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
         """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
         if t >= self.hw["home_time"] and self.settle.update(t, q, v):
-            self.offset = np.zeros_like(self.offset)
             return "settled"
         if t > self.hw["home_time"] + self.hw["settle_window"]:
             err = self.exp.ref.q[0] - q

@@ -279,7 +279,7 @@ class Sequencer:
             return
         assert self.hw.latest is not None  # a plan needs a sample
         self.start_ns = self.hw.latest[0] + self._lead_ns("start_lead")
-        self._publish_phase(plan[0], self.hw.homing_feedforward(self.book.memory[0]))
+        self._publish_phase(plan[0], self.hw.homing_feedforward())
         self._goto(State.PREPARING)
 
     def _start(self) -> None:
