@@ -6,7 +6,7 @@ the latest ``/effort_controller/commands`` (zero-order hold, as a JointGroupEffo
 does) and publishing ``/joint_states`` stamped with the wall time, in a joint order of its
 own. No reset service, no /clock: what a real arm offers.
 
-Usage: python standin_hardware.py --rate 200 --seconds 300
+Usage: python standin_hardware.py --rate 200 --seconds 300 [--variant unseen]
 """
 
 from __future__ import annotations
@@ -28,22 +28,37 @@ JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 PUBLISHED_ORDER = ["joint4", "joint2", "joint1", "joint3"]  # names, not positions, count
 
 
+#: The project's stand-in, and one the project has never seen (its own payload, link
+#: masses, friction and armature, and a start far from q_d(0)): plant keys and start pose.
+VARIANTS: dict[str, tuple[dict[str, object], list[float]]] = {
+    "project": ({
+        "mass_scale": 1.15, "inertia_scale": 1.25, "viscous": [0.2, 0.35, 0.25, 0.2],
+        "coulomb": [0.08, 0.08, 0.06, 0.06], "payload_mass": 0.05,
+        "payload_com": [0.02, 0.0, 0.0], "armature": [0.004, 0.004, 0.004, 0.003],
+        "substeps": 20, "sensor_resolution": 1.5339808e-3,
+        "velocity_resolution": 0.02398}, [0.3, -0.6, 0.5, 0.2]),
+    "unseen": ({
+        "mass_scale": 1.3, "inertia_scale": 1.1, "viscous": [0.15, 0.45, 0.3, 0.12],
+        "coulomb": [0.05, 0.1, 0.08, 0.04], "payload_mass": 0.06,
+        "payload_com": [0.03, 0.0, 0.01], "armature": [0.006, 0.005, 0.003, 0.0025],
+        "substeps": 20, "sensor_resolution": 1.5339808e-3,
+        "velocity_resolution": 0.023981}, [-0.5, 0.6, -0.4, -0.6]),
+}
+
+
 class StandInArm(Node):
     """The arm behind the two hardware topics."""
 
-    def __init__(self, rate: float) -> None:
+    def __init__(self, rate: float, variant: str = "project") -> None:
         super().__init__("standin_hardware")
-        cfg = validate_config({"plant": {
-            "mass_scale": 1.15, "inertia_scale": 1.25, "viscous": [0.2, 0.35, 0.25, 0.2],
-            "coulomb": [0.08, 0.08, 0.06, 0.06], "payload_mass": 0.05,
-            "payload_com": [0.02, 0.0, 0.0], "armature": [0.004, 0.004, 0.004, 0.003],
-            "substeps": 20, "sensor_resolution": 1.5339808e-3,
-            "velocity_resolution": 0.02398}})
+        plant, start = VARIANTS[variant]
+        cfg = validate_config({"plant": plant})
         self.period = 1.0 / rate
         self.plant = build_plant(cfg, build_model(cfg), self.period)
-        self.plant.reset(np.array([0.3, -0.6, 0.5, 0.2]), np.zeros(4))
+        self.plant.reset(np.array(start), np.zeros(4))
         self.order = [JOINTS.index(j) for j in PUBLISHED_ORDER]
         self.cmd = np.zeros(4)
+        self.engaged = False  # servos hold their pose until the first effort command
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(JointState, "/joint_states", qos)
         self.create_subscription(Float64MultiArray, "/effort_controller/commands",
@@ -52,10 +67,11 @@ class StandInArm(Node):
     def on_command(self, msg: Float64MultiArray) -> None:
         data = np.asarray(msg.data, dtype=np.float64)
         if data.shape == (4,) and np.all(np.isfinite(data)):
-            self.cmd = data
+            self.cmd, self.engaged = data, True
 
     def tick(self) -> None:
-        self.plant.step(self.cmd)
+        if self.engaged:  # before: a servo in position mode, holding where it was left
+            self.plant.step(self.cmd)
         q, v = self.plant.measure()
         msg = JointState()
         msg.header.stamp = self.get_clock().now().to_msg()
@@ -70,10 +86,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--rate", type=float, default=200.0)
     ap.add_argument("--seconds", type=float, default=600.0)
+    ap.add_argument("--variant", choices=sorted(VARIANTS), default="project")
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
     a = ap.parse_args()
     rclpy.init()
-    node = StandInArm(a.rate)
+    node = StandInArm(a.rate, a.variant)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
