@@ -4,8 +4,8 @@
 #   scripts/run_experiment.py --mode hardware --config config/hardware.yaml --domain-id ID
 name: hardware
 description: >
-  Eq. 33 on the real arm at 200 Hz: the paper's PD, the robust law, homing to q_d(0)
-  between trials, tight safety limits.
+  Eq. 33 on the real arm at 200 Hz: the paper's PD, the model law with the gearbox's
+  armature, homing to q_d(0) between trials, tight safety limits.
 
 robot:
   urdf: package://ilc_ros/urdf/open_manipulator_x.urdf
@@ -14,6 +14,14 @@ robot:
   # N·m. Well below the 4.1 N·m stall torque: eq. 33 needs < 1 N·m on every joint,
   # and a bound this low keeps a fault from slamming the arm.
   effort_limit: [1.5, 1.5, 1.5, 1.5]
+  # kg·m²: the reflected rotor inertia of the XM430-W350's 353.5:1 gearbox (J_rotor
+  # times 353.5², 0.004 for a 3.2e-8 kg·m² rotor), which the vendor does not publish.
+  # Assumed, not identified: other small geared servos identify at 0.01-0.03, above what
+  # design.mass_uncertainty covers here, so identify it on a real arm first. The ID, the
+  # model law and the design check (printed at start) use it. With 0 the wrist's
+  # 3.8e-4 kg·m² alone leaves Kd = 0.1 at 200 Hz a gain margin of 2.6x (1.1x with one
+  # sample of bus delay).
+  armature: [0.004, 0.004, 0.004, 0.003]
 
 trajectory:                            # eq. 33, as in the paper
   kind: sine
@@ -41,17 +49,25 @@ controller:
   velocity_cutoff: 20.0
 
 learning:
-  law: robust
-  gamma: 0.7            # below the simulated robust gain of 1: real friction and backlash
-                        # (0.25 deg) make the feedback noisier
-  q_cutoff: 2.0         # Hz; eq. 33 and its friction harmonics live below ~1.5 Hz, and the
-  q_order: 2            # PD loops with the gearbox inertia close at ~4-7 Hz: stay below
+  law: model            # measured best on the stand-in arms (README, learning table)
+  gamma: 0.8            # below 1: the feedback of a quantised arm is noisier
+  q_cutoff: 4.0         # Hz, upper bound (the design check allows 8): the trial's start
+                        # from rest is the largest error left; learning more of it at
+                        # 6 or 8 Hz ended worse by trial 5 (offline emulation with homing)
+  q_order: 2
   feedforward_limit: [1.0, 1.0, 1.0, 1.0]   # N·m: the learned part never dominates
   monitor: rollback
   monitor_tolerance: 0.1
   monitor_patience: 3   # a wall-clock arm sees one-off disturbed trials (a 70 ms stall of
                         # the controller process was measured on a loaded 2-core machine):
                         # undo that trial's update and carry on; freeze after 3 in a row
+
+design:                 # what the law and the check assume about the real arm
+  mass_uncertainty: 0.5 # links, payload and armature within x/÷ 1.5 of the model's
+  friction: [0.6, 0.6, 0.6, 0.6]        # N·m·s/rad unmodelled viscous friction, at most
+  friction_min: [0.1, 0.1, 0.1, 0.1]    # and at least (the gearbox)
+  delay: 0.002          # s: USB latency (timer at 1 ms) both ways
+  margin: 0.05
 
 safety:
   watchdog_timeout: 0.05    # s: 10 samples at 200 Hz
@@ -62,8 +78,11 @@ hardware:
   home_time: 3.0            # s, quintic move to q_d(0) = 0
   settle_window: 4.0
   settle_time: 0.3
-  settle_position: 0.05     # rad: the paper's soft PD leaves ~0.03 rad of static error
-                            # under unmodelled gravity and friction; ILC removes it
+  settle_position: 0.005    # rad, ~3 encoder counts (1.534 mrad each): the trial's initial
+                            # state, so it must repeat. A move that ends at rest outside it
+                            # adds Kp times its error to the later moves' hold (payload and
+                            # gravity the model lacks; 28-43 mrad on the stand-ins), for the
+                            # run; the next move then settles
   settle_velocity: 0.05     # rad/s
   start_lead: 0.2
 

@@ -18,21 +18,12 @@ REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "config"
 
 
-#: The 200 Hz arm of config/hardware.yaml under the model law, with a stated armature
-#: [kg·m²] (hardware.yaml itself ships the robust law and states none).
-ARM = ("learning.law=model", "learning.gamma=0.8", "learning.q_cutoff=4.0",
-       "robot.armature=[0.004, 0.004, 0.004, 0.003]", "design.mass_uncertainty=0.5",
-       "design.friction=[0.6, 0.6, 0.6, 0.6]", "design.friction_min=[0.1, 0.1, 0.1, 0.1]",
-       "design.delay=0.002", "design.margin=0.05")
-
-
 def _exp(name: str, duration: float, *overrides: str) -> Experiment:
-    extra = ARM if name == "hardware.yaml" else ()
-    return Experiment(load_config(CONFIGS / name, [*extra, *overrides]), duration)
+    return Experiment(load_config(CONFIGS / name, list(overrides)), duration)
 
 
 def test_linearisation_matches_finite_differences() -> None:
-    exp = _exp("hardware.yaml", 1.0)  # armature stated (ARM)
+    exp = _exp("hardware.yaml", 1.0)  # it states its armature
     lin = linearise(exp.model, exp.ref)
     m, h = exp.model, 1e-6
     for i in (0, 57, 143):
