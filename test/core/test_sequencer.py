@@ -326,6 +326,47 @@ def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> 
     assert isinstance(again, evt.Prepare) and again.homing and seq.hw.attempts == 2
 
 
+def test_hardware_announces_a_trial_again_when_its_followers_were_late(
+        make: Callable[..., Made]) -> None:
+    seq, _, _ = make("hardware")
+    lead = round(seq.cfg["hardware"]["start_lead"] * NS)
+    seq.on_sample(1000 * NS, seq.exp.ref.q[0], np.zeros(4))
+    seq.hw.homed = True  # the arm rests at q_d(0): the trial itself is prepared
+    (phase,) = [a for a in seq.tick() if isinstance(a, act.PublishPhase)]
+    assert phase.start_ns == 1000 * NS + lead and seq.state is State.PREPARING
+    # The controllers answer 'ready' only when the arm's clock is a tenth of the lead
+    # from the start stamp: a start now would reach the mixer after the trial's first
+    # samples (the arm held at rest while q_d moves on). Announced again, later.
+    seq.on_sample(phase.start_ns - lead // 10, seq.exp.ref.q[0], np.zeros(4))
+    for node in FOLLOWERS:
+        seq.on_event(evt.Ready(seq.k, node=node))
+    out = seq.tick()
+    assert sent(out, evt.Start) == [] and seq.state is State.PREPARING
+    (again,) = [a for a in out if isinstance(a, act.PublishPhase)]
+    assert again.start_ns == phase.start_ns - lead // 10 + 2 * lead  # twice the lead
+    assert any(isinstance(a, act.Log) and "announced again" in a.text for a in out)
+    # ready in time for that one: it starts at its own stamp
+    for node in FOLLOWERS:
+        seq.on_event(evt.Ready(seq.k, node=node))
+    (start,) = sent(seq.tick(), evt.Start)
+    assert start.start_ns == again.start_ns and seq.state is State.RUNNING
+
+
+def test_hardware_fails_when_the_followers_are_always_late(make: Callable[..., Made]) -> None:
+    seq, _, _ = make("hardware")
+    seq.on_sample(NS, seq.exp.ref.q[0], np.zeros(4))
+    seq.hw.homed = True
+    seq.tick()
+    for _ in range(4):
+        seq.on_sample(seq.start_ns + 1, seq.exp.ref.q[0], np.zeros(4))  # past the start
+        for node in FOLLOWERS:
+            seq.on_event(evt.Ready(seq.k, node=node))
+        out = seq.tick()
+        assert sent(out, evt.Start) == []
+    assert out[-1] == act.Finish(1) and seq.state is State.DONE
+    assert any(isinstance(a, act.Log) and "hardware.start_lead" in a.text for a in out)
+
+
 def test_hardware_gives_up_after_three_homing_moves(make: Callable[..., Made]) -> None:
     seq, _, _ = make("hardware")
     seq.on_sample(NS, seq.exp.ref.q[0], np.zeros(4))
