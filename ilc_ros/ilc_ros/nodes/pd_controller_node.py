@@ -14,7 +14,7 @@ from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import TrialFollower
-from ilc_ros.transport.protocol import Abort, Prepare
+from ilc_ros.transport.protocol import Abort, Event, Prepare, Start
 
 
 class PdControllerNode(TrialFollower):
@@ -30,10 +30,20 @@ class PdControllerNode(TrialFollower):
         self.envelope = build_envelope(self.cfg, model)
         self.tripped = -1  # start stamp of the phase the envelope aborted [ns]
         self.homing = False
+        # Hardware: the phase whose 'start' was heard [ns]. Its samples are not answered or
+        # checked before: a trial announced again (its followers were late) never starts,
+        # and its envelope must not trip on the arm the mixer holds meanwhile.
+        self.started = -1
         # raw=True: admit_state parses the CDR in a third of rclpy's time.
         sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state,
                                        STATE_QOS, raw=True)
         self.link(topics.JOINT_STATES, sub.get_publisher_count)
+
+    def on_trial_event(self, ev: Event) -> None:
+        if isinstance(ev, Start):
+            self.started = ev.start_ns
+        else:
+            super().on_trial_event(ev)
 
     def accept(self, ev: Prepare, tr: TrialClock) -> bool:
         self.homing = ev.homing
@@ -52,8 +62,9 @@ class PdControllerNode(TrialFollower):
             return
         ns, q, v = state
         loc = tr.locate(ns)
-        if loc is None or self.tripped == tr.start_ns:
-            return  # outside the trial, or aborted (the mixer holds the arm)
+        if loc is None or self.tripped == tr.start_ns or \
+                (self.mode == "hardware" and self.started != tr.start_ns):
+            return  # outside the trial, aborted or not started (the mixer holds the arm)
         try:
             i, frac = loc
             q_des = tr.row(tr.ref.q, i, frac)
