@@ -17,6 +17,7 @@ from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import inverse_dynamics_table
 from ilc_ros.core.experiment import build_model
+from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
@@ -31,6 +32,7 @@ class IdControllerNode(FeedforwardFollower):
         self.cfg["config_dir"] = str(Path.cwd())
         self.model = build_model(self.cfg)
         self.table: FloatArray | None = None
+        self.tables: list[tuple[ReferenceTable, FloatArray]] = []
         sub = self.create_subscription(JointState, topics.JOINT_STATES, self.on_state,
                                        STATE_QOS, raw=True)
         self.link(topics.JOINT_STATES, sub.get_publisher_count)
@@ -42,12 +44,16 @@ class IdControllerNode(FeedforwardFollower):
             super().on_trial_event(ev)
 
     def accept(self, ev: Prepare, tr: TrialClock) -> bool:
-        # The same table for the same reference: reuse it across trials.
-        old = self.trial.ref if self.trial is not None else None
-        if self.table is None or old is None or not all(
-                np.array_equal(a, b) for a, b in
-                ((old.q, tr.ref.q), (old.qd, tr.ref.qd), (old.qdd, tr.ref.qdd))):
-            self.table = inverse_dynamics_table(self.model, tr.ref)
+        # The same table for the same reference: the last two are kept, so a trial's
+        # outlives the homing move between trials (4000 RNEA calls, tens of ms, at every
+        # trial's start otherwise, while its start stamp draws near).
+        for ref, table in self.tables:
+            if all(np.array_equal(a, b) for a, b in
+                   ((ref.q, tr.ref.q), (ref.qd, tr.ref.qd), (ref.qdd, tr.ref.qdd))):
+                self.table = table
+                return True
+        self.table = inverse_dynamics_table(self.model, tr.ref)
+        self.tables = [*self.tables[-1:], (tr.ref, self.table)]
         return True
 
     def on_state(self, data: bytes) -> None:
