@@ -99,8 +99,28 @@ def test_after_a_settled_homing_the_hold_keeps_the_last_command() -> None:
     m.homed()
     tau = _commands(m.sample(20, q, np.zeros(2), 0.01))[0].tau  # after the phase: held
     np.testing.assert_allclose(tau, last)  # bias = tau_last - gravity(q_hold)
-    m.start((100, 200))  # the trial starts: no bias any more
+    m.prepare(100)
+    m.start((100, 200))  # heard before the trial's window: the arm is still held so
+    np.testing.assert_allclose(_commands(m.sample(90, q, np.zeros(2), 0.02))[0].tau, last)
+    m.sample(100, q, np.zeros(2), 0.03)  # the trial runs: no bias any more
     assert not m.keep_last
+
+
+def test_a_hold_after_a_phase_begins_where_the_phase_left_the_arm() -> None:
+    """'start' before the window: the arm is held where it is; once the phase is over the
+    hold begins where the phase left it, not where the arm was before it."""
+    m = _mixer(hold_off_trial=True)
+    m.prepare(100)
+    m.start((100, 200))
+    before, after = np.array([0.3, -0.6]), np.array([0.0, 0.0])
+    np.testing.assert_allclose(_commands(m.sample(90, before, np.zeros(2), 0.0))[0].tau,
+                               _gravity(before))
+    for ns in (100, 150):  # the phase moves the arm
+        m.sample(ns, after, np.zeros(2), 0.0)
+        for k in range(3):
+            m.contribution(k, ns, np.zeros(2), 0.0)
+    tau = _commands(m.sample(200, after, np.zeros(2), 0.01))[0].tau  # after the phase
+    np.testing.assert_allclose(tau, _gravity(after))  # held at rest there, not pulled back
 
 
 def test_between_trials_a_real_arm_is_held_a_simulated_one_is_not() -> None:

@@ -97,6 +97,7 @@ class Mixer:
         self.dog = Watchdog(len(SOURCES), timeout)
         self.holding: str | None = None  #: why the arm is held this trial
         self.keep_last = False  # an idle hold continues the last command (after homing)
+        self.in_window = False  # the latest sample was inside the running phase's window
         self.hold_bias = np.zeros(self.n)
         self.hold_q: FloatArray | None = None
         self.last_tau = np.zeros(self.n)
@@ -127,7 +128,6 @@ class Mixer:
         """The phase runs: ``window`` = [first, last + 1) grid stamps [ns] (every stamp
         the controllers answer, so none in it goes unanswered by design)."""
         self.window = window
-        self.hold_q, self.keep_last = None, False
 
     def homed(self) -> None:
         """The arm settled at q_d(0) under the homing law: hold that command until the
@@ -143,6 +143,13 @@ class Mixer:
         """An admitted ``/joint_states`` sample (real time and hardware only) at ``now`` [s]."""
         self.state = (ns, q, v)
         in_trial = self.window[0] <= ns < self.window[1]
+        if in_trial != self.in_window and self.holding is None:
+            # The window opens or closes: the next idle hold begins where the arm is then.
+            # (A 'start' heard before the window held the arm meanwhile; that pose, kept,
+            # pulled the arm back to where a homing move began once the move was over.)
+            # The bias of a settled homing is cleared only once the next phase runs.
+            self.in_window, self.hold_q = in_trial, None
+            self.keep_last = self.keep_last and not in_trial
         if self.holding is not None or (self.hold_off_trial and not in_trial):
             return self._emit(ns, self.hold_effort()) if ns > self.last_ns else []
         if not in_trial or ns <= self.last_ns:
