@@ -84,7 +84,9 @@ hardware:
                             # gravity the model lacks; 28-43 mrad on the stand-ins), for the
                             # run; the next move then settles
   settle_velocity: 0.05     # rad/s
-  start_lead: 0.2
+  start_lead: 0.5           # s from the latest sample to a trial's start: the composed
+                            # graph answered ready 150-250 ms after a trial's prepare on the
+                            # stand-ins (2 cores, load 1-3), so 0.2 s was announced again
 
 graph:
   ready_timeout: 60.0
