@@ -30,6 +30,10 @@ PUBLISHED_ORDER = ["joint4", "joint2", "joint1", "joint3"]  # names, not positio
 
 #: The project's stand-in, and one the project has never seen (its own payload, link
 #: masses, friction and armature, and a start far from q_d(0)): plant keys and start pose.
+#: Both stay within an OpenManipulator-X's: links 10-30 % over the URDF (the real arm
+#: weighs ~0.1 kg more), a 50-60 g payload, Coulomb friction inside the 0.015-0.11 N·m a
+#: third party identified on a real arm, armature 0.0025-0.006 kg·m² (J_rotor times
+#: 353.5², not published), the encoder's 1.534 mrad and the bus's 0.024 rad/s steps.
 VARIANTS: dict[str, tuple[dict[str, object], list[float]]] = {
     "project": ({
         "mass_scale": 1.15, "inertia_scale": 1.25, "viscous": [0.2, 0.35, 0.25, 0.2],
