@@ -21,7 +21,11 @@ from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
 from ilc_ros.core.trial import interpolate, locate
 
-__all__ = ["QuinticMove", "SettleMonitor", "HardwarePhase"]
+__all__ = ["QuinticMove", "SettleMonitor", "HardwarePhase", "START_GUARD", "LATE_STARTS"]
+
+#: A trial whose followers are ready less than this share of ``hardware.start_lead`` before
+#: its start stamp is announced again, with twice the lead, at most this many times.
+START_GUARD, LATE_STARTS = 0.25, 3
 
 
 class QuinticMove:
@@ -105,6 +109,7 @@ class HardwarePhase:
         self.homing = False
         self.homed = False
         self.attempts = 0
+        self.late_starts = 0  # this trial's announcements its followers were late for
         self.settle = SettleMonitor(exp.ref.q[0], self.hw["settle_position"],
                                     self.hw["settle_velocity"], self.hw["settle_time"])
         self.samples: list[tuple[int, FloatArray]] = []
@@ -125,7 +130,39 @@ class HardwarePhase:
 
     def next_trial(self) -> None:
         """A new trial of the run: it is homed for afresh, with three attempts again."""
-        self.homed, self.attempts = False, 0
+        self.homed, self.attempts, self.late_starts = False, 0, 0
+
+    def next_start_ns(self) -> int:
+        """Stamp [ns] of the phase announced next: the latest sample's plus ``start_lead``,
+        doubled per late announcement of this trial."""
+        assert self.latest is not None  # a phase is planned from a sample
+        return self.latest[0] + round(self.hw["start_lead"] * 1e9) * 2 ** self.late_starts
+
+    def late(self, k: int, start_ns: int) -> str | None:
+        """Everyone is ready for phase k stamped ``start_ns`` [ns]: None to start it, or why
+        it is too late (counted; it is then announced again), for a trial, not a homing move.
+
+        The start must reach the mixer before that sample: a trial started late runs from
+        the arm at rest while q_d has moved on (eq. 33 on the stand-in arm, 0.2 s late:
+        198 mrad RMS in its first 0.25 s, a disturbed trial the monitor rolled back).
+        """
+        if self.latest is None or self.homing:  # (no sample: not on hardware)
+            return None
+        lead, short = round(self.hw["start_lead"] * 1e9), start_ns - self.latest[0]
+        if short >= START_GUARD * lead:
+            return None
+        self.late_starts += 1
+        return (f"trial {k}: the controllers were ready {1e-6 * short:.0f} ms before its "
+                f"start, at least {1e-6 * START_GUARD * lead:.0f} ms needed")
+
+    def gave_up(self, k: int) -> str | None:
+        """Why trial k cannot go on (three homing moves, or too many late readies), or None."""
+        if not self.homed and self.attempts >= 3:
+            return f"trial {k}: the arm did not settle at q_d(0) in 3 homing moves"
+        if self.late_starts > LATE_STARTS:
+            return (f"trial {k}: the controllers were ready too late for its start "
+                    f"{LATE_STARTS + 1} times: raise hardware.start_lead")
+        return None
 
     def begin_trial(self) -> None:
         """The arm is homed: the phase now prepared is the trial itself."""

@@ -33,14 +33,11 @@ __all__ = ["Sequencer", "CONTROLLERS", "FOLLOWERS"]
 
 NS = 1_000_000_000
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
-#: Who must answer 'ready' (and the recorder, when waited for): each does once its per-sample
-#: topics are connected (core.trial.unmatched); the mixer's commands close the loop.
+#: Who must answer 'ready' (the recorder too, when waited for), once its per-sample topics
+#: are connected (core.trial.unmatched); the mixer's commands close the loop.
 FOLLOWERS = (*CONTROLLERS, "effort_mixer")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
 RECORD_TIMEOUT = 30.0  # s for the recorder to close a trial's bag (it waits 10 s at most)
-#: Hardware: a trial whose followers are ready less than this share of hardware.start_lead
-#: before its start stamp is announced again, with a lead twice as long, this many times.
-START_GUARD, LATE_STARTS = 0.25, 3
 
 
 class Sequencer:
@@ -77,7 +74,6 @@ class Sequencer:
         self.rt_stats: dict[str, Any] = {}
         self.abort_reason: str | None = None
         self.plant_done = self.got_truth = self.plant_started = False
-        self.late_starts = 0  # this trial's announcements whose followers were late
         self.phase_n, self.phase_crc = exp.n_samples, 0
         self.out: list[Action] = []
 
@@ -118,9 +114,10 @@ class Sequencer:
         elif s is State.PREPARING:
             needed = set(FOLLOWERS) if self.hw.homing else self.needed
             if self.ready >= needed:
-                if self.mode == "hardware" and not self.hw.homing and self._late():
-                    return self._take()
-                if self.mode == "hardware":
+                if (late := self.hw.late(self.k, self.start_ns)) is not None:  # hardware
+                    self.out.append(act.Log("warn", f"{late}: announced again, later"))
+                    self._prepare()
+                elif self.mode == "hardware":
                     self._start()
                 elif can_reset:
                     self._goto(State.RESETTING)
@@ -172,9 +169,8 @@ class Sequencer:
             self.out.append(act.Log("warn", f"plant reset refused: {message}"))
             now = self.clock.monotonic()
             if now - self.ref_sent > 1.0:
-                # The controllers may all be ready before the plant's subscriptions
-                # matched: it then missed the (volatile) 'prepare', which is not resent
-                # once everyone else is ready, and maybe the reference. Send both again.
+                # All may be ready before the plant matched: it then missed the (volatile,
+                # not resent) 'prepare', and maybe the reference. Send both again.
                 self.out.append(act.ResendReference())
                 self._send_prepare()
                 self.ref_sent = now
@@ -254,34 +250,11 @@ class Sequencer:
     def _lead_ns(self, key: str, section: str = "hardware") -> int:
         return round(self.cfg[section][key] * NS)
 
-    def _late(self) -> bool:
-        """Hardware: everyone is ready, but the arm's clock is already too close to (or past)
-        the trial's start stamp for the ``start`` to reach the mixer before that sample.
-        The trial is announced again with a longer lead (or the run fails); True then.
-
-        A trial started late runs from the arm at rest while q_d has moved on (eq. 33 on
-        the stand-in arm, started 0.2 s late: 198 mrad RMS in its first 0.25 s, a disturbed
-        trial the monitor rolled back)."""
-        assert self.hw.latest is not None  # a hardware trial is prepared from a sample
-        lead = self._lead_ns("start_lead")
-        short = self.start_ns - self.hw.latest[0]
-        if short >= START_GUARD * lead:
-            return False
-        self.late_starts += 1
-        if self.late_starts > LATE_STARTS:
-            self._fail(f"trial {self.k}: the controllers were ready too late for its start "
-                       f"{LATE_STARTS + 1} times (last {1e-6 * short:.0f} ms before it); raise "
-                       "hardware.start_lead")
-            return True
-        self.out.append(act.Log("warn", f"trial {self.k}: the controllers were ready "
-                                        f"{1e-6 * short:.0f} ms before its start (at least "
-                                        f"{1e-6 * START_GUARD * lead:.0f} ms needed): "
-                                        f"announced again with a {2 ** self.late_starts}x lead"))
-        self._prepare()
-        return True
-
     def _prepare(self) -> None:
         self.abort_reason = None
+        if self.mode == "hardware" and (why := self.hw.gave_up(self.k)) is not None:
+            self._fail(why)
+            return
         if self.mode == "hardware" and not self.hw.homed:
             self._prepare_homing()
             return
@@ -289,8 +262,7 @@ class Sequencer:
         if self.mode == "hardware":
             if self.hw.latest is None:
                 return
-            self.start_ns = self.hw.latest[0] + self._lead_ns("start_lead") * \
-                2 ** self.late_starts
+            self.start_ns = self.hw.next_start_ns()
         elif self.mode == "realtime":
             self.start_ns = self.clock.wall_ns() + self._lead_ns("realtime_lead", "graph")
         else:
@@ -307,11 +279,7 @@ class Sequencer:
             if self.clock.monotonic() - self.since > self.cfg["graph"]["ready_timeout"]:
                 self._fail("no /joint_states from the arm: cannot home it")
             return
-        if self.hw.attempts > 3:
-            self._fail(f"trial {self.k}: the arm did not settle at q_d(0) in 3 homing moves")
-            return
-        assert self.hw.latest is not None  # a plan needs a sample
-        self.start_ns = self.hw.latest[0] + self._lead_ns("start_lead")
+        self.start_ns = self.hw.next_start_ns()
         self._publish_phase(plan[0], self.hw.homing_feedforward())
         self._goto(State.PREPARING)
 
@@ -341,9 +309,8 @@ class Sequencer:
 
     def _abort(self, ev: evt.Abort | evt.Fault) -> None:
         """A trip of the safety envelope (``abort``) or a dead contributor (``fault``)."""
-        # A fault aborts the trial but not the run: a stalled node that recovers answers
-        # the next 'prepare'; a dead one does not, and the runner, which sees the process
-        # die, names it and stops the graph.
+        # A fault aborts the trial, not the run: a stalled node that recovers answers the
+        # next 'prepare'; a dead one does not, and the runner names it and stops the graph.
         self.abort_reason = f"{ev.source}: {ev.reason}"
         if isinstance(ev, evt.Fault):
             self.abort_reason += f" (silent {ev.silent_ms:.1f} ms)"
@@ -372,7 +339,6 @@ class Sequencer:
             return
         self.k += 1
         self.hw.next_trial()
-        self.late_starts = 0
         self._goto(State.IDLE)
 
     def _fail(self, reason: str) -> None:
