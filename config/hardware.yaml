@@ -51,7 +51,7 @@ controller:
 learning:
   law: model            # best on the stand-in arms: offline (README, learning table), and
                         # homed from rest (emulated) 1.74 mrad at trial 5 against the
-                        # robust law's 2.28; on the graph 2.0-2.3 (docs/benchmarks.md)
+                        # robust law's 2.28; on the graph 2.0-2.1 (docs/benchmarks.md)
   gamma: 0.8            # below 1: the feedback of a quantised arm is noisier
   q_cutoff: 4.0         # Hz, upper bound (the design check allows 8): the trial's start
                         # from rest is the largest error left; learning more of it at

@@ -72,10 +72,10 @@ def test_the_unseen_standin_reaches_the_floor(tmp_path: Path,
     worst = np.array([t["rmse"] for t in doc["trials"]]).max(axis=1)
     status = [t["status"] for t in doc["trials"]]
     assert len(worst) == 6
-    # Measured on the graph (docs/benchmarks.md, 2026-12-16), two runs: 47.8 -> 2.01 and
-    # 1.97 mrad at trial 5 (24x); none, then trial 5 rolled back (joint4 0.73 -> 0.82 mrad,
-    # over the monitor's 10 %). Asserted: the figure with 25 %, the cut, no abort and at
-    # most one rollback, at trial 4 or 5 (on the plateau, not while learning).
+    # Measured on the graph (docs/benchmarks.md, 2026-12-16), three runs: 47.8 -> 2.01,
+    # 1.97 and 2.06 mrad at trial 5 (23-24x); trial 5 rolled back in two (joint4 up 12-16 %
+    # on the plateau, over the monitor's 10 %). Asserted: the figure with 25 %, the cut, no
+    # abort and at most one rollback, at trial 4 or 5 (on the plateau, not while learning).
     assert worst[5] <= 2.5e-3, f"worst-joint RMSE per trial {worst}"
     assert worst[0] / worst[5] >= 12, f"worst-joint RMSE per trial {worst}"
     assert "aborted" not in status and status[:4] == ["learning"] * 4, doc["trials"]
