@@ -21,7 +21,11 @@ from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
 from ilc_ros.core.trial import interpolate, locate
 
-__all__ = ["QuinticMove", "SettleMonitor", "HardwarePhase"]
+__all__ = ["QuinticMove", "SettleMonitor", "HardwarePhase", "START_GUARD", "LATE_STARTS"]
+
+#: A trial whose followers are ready less than this share of ``hardware.start_lead`` before
+#: its start stamp is announced again, with twice the lead, at most this many times.
+START_GUARD, LATE_STARTS = 0.25, 3
 
 
 class QuinticMove:
@@ -105,14 +109,15 @@ class HardwarePhase:
         self.homing = False
         self.homed = False
         self.attempts = 0
+        self.late_starts = 0  # this trial's announcements its followers were late for
         self.settle = SettleMonitor(exp.ref.q[0], self.hw["settle_position"],
                                     self.hw["settle_velocity"], self.hw["settle_time"])
         self.samples: list[tuple[int, FloatArray]] = []
         self.n_home = 0
-        # Static correction of the hold: after a homing move that ended at rest outside
-        # the tolerance, Kp times its remaining error (gravity and payload the model lacks)
-        # so that the next move settles within a few encoder counts; cleared once one
-        # settles (the memory's first sample then holds the arm, see homing_feedforward).
+        # Static correction of the hold: Kp times the error of a homing move that ended at
+        # rest outside the tolerance (gravity and payload the model lacks), added to the
+        # next moves' hold so that they settle within a few encoder counts. The error is
+        # that of the pose q_d(0), the same for every trial: kept for the whole run.
         self.kp = np.asarray(cfg["controller"]["kp"], dtype=np.float64)
         self.offset = np.zeros(exp.n)
 
@@ -125,7 +130,39 @@ class HardwarePhase:
 
     def next_trial(self) -> None:
         """A new trial of the run: it is homed for afresh, with three attempts again."""
-        self.homed, self.attempts = False, 0
+        self.homed, self.attempts, self.late_starts = False, 0, 0
+
+    def next_start_ns(self) -> int:
+        """Stamp [ns] of the phase announced next: the latest sample's plus ``start_lead``,
+        doubled per late announcement of this trial."""
+        assert self.latest is not None  # a phase is planned from a sample
+        return self.latest[0] + round(self.hw["start_lead"] * 1e9) * 2 ** self.late_starts
+
+    def late(self, k: int, start_ns: int) -> str | None:
+        """Everyone is ready for phase k stamped ``start_ns`` [ns]: None to start it, or why
+        it is too late (counted; it is then announced again), for a trial, not a homing move.
+
+        The start must reach the mixer before that sample: a trial started late runs from
+        the arm at rest while q_d has moved on (eq. 33 on the stand-in arm, 0.2 s late:
+        198 mrad RMS in its first 0.25 s, a disturbed trial the monitor rolled back).
+        """
+        if self.latest is None or self.homing:  # (no sample: not on hardware)
+            return None
+        lead, short = round(self.hw["start_lead"] * 1e9), start_ns - self.latest[0]
+        if short >= START_GUARD * lead:
+            return None
+        self.late_starts += 1
+        return (f"trial {k}: the controllers were ready {1e-6 * short:.0f} ms before its "
+                f"start, at least {1e-6 * START_GUARD * lead:.0f} ms needed")
+
+    def gave_up(self, k: int) -> str | None:
+        """Why trial k cannot go on (three homing moves, or too many late readies), or None."""
+        if not self.homed and self.attempts >= 3:
+            return f"trial {k}: the arm did not settle at q_d(0) in 3 homing moves"
+        if self.late_starts > LATE_STARTS:
+            return (f"trial {k}: the controllers were ready too late for its start "
+                    f"{LATE_STARTS + 1} times: raise hardware.start_lead")
+        return None
 
     def begin_trial(self) -> None:
         """The arm is homed: the phase now prepared is the trial itself."""
@@ -151,24 +188,23 @@ class HardwarePhase:
         self.homing, self.attempts = True, self.attempts + 1
         return knots, self.n_home
 
-    def homing_feedforward(self, tau0: FloatArray) -> FloatArray:
+    def homing_feedforward(self) -> FloatArray:
         """The learned feedforward the homing phase plays: (n_home, n) [N·m].
 
-        It blends from 0 to ``tau0`` (the memory's first sample) along the move's own
-        quintic profile and holds it while the arm settles. The arm then comes to rest
-        under the very law that starts the trial (ID + PD + learned sample 0), not under
-        PD plus gravity alone, whose static error from unmodelled payload and friction
-        (about 0.04 rad on the stand-in arm, measured) no feedforward in the trial can
-        undo: it is the trial's initial condition.
+        It blends from 0 to the static correction along the move's own quintic profile
+        and holds it while the arm settles: the arm comes to rest at q_d(0) under ID, PD
+        and the correction. Not the memory's first sample: that is the start of the
+        learned trial, not a holding torque (eq. 33 starts at speed, so after trial 0 it
+        holds the push that accelerates the arm from rest; held still it left the
+        stand-in arms 40-45 mrad off q_d(0), and hunting by a velocity count, so no
+        homing move settled within a few counts and none corrected the error).
         """
-        tau0 = np.asarray(tau0, dtype=np.float64) + self.offset
-        blend = QuinticMove(np.zeros_like(tau0), tau0, self.hw["home_time"])
+        blend = QuinticMove(np.zeros_like(self.offset), self.offset, self.hw["home_time"])
         return blend.evaluate(np.arange(self.n_home) / self.exp.rate)[0]
 
     def homing_sample(self, t: float, q: FloatArray, v: FloatArray) -> str:
         """``settled``, ``moving`` or ``failed`` (window over) for a sample at trial time t [s]."""
         if t >= self.hw["home_time"] and self.settle.update(t, q, v):
-            self.offset = np.zeros_like(self.offset)
             return "settled"
         if t > self.hw["home_time"] + self.hw["settle_window"]:
             err = self.exp.ref.q[0] - q

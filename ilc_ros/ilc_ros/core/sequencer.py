@@ -33,8 +33,8 @@ __all__ = ["Sequencer", "CONTROLLERS", "FOLLOWERS"]
 
 NS = 1_000_000_000
 CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
-#: Who must answer 'ready' (and the recorder, when waited for): each does once its per-sample
-#: topics are connected (core.trial.unmatched); the mixer's commands close the loop.
+#: Who must answer 'ready' (the recorder too, when waited for), once its per-sample topics
+#: are connected (core.trial.unmatched); the mixer's commands close the loop.
 FOLLOWERS = (*CONTROLLERS, "effort_mixer")
 RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
 RECORD_TIMEOUT = 30.0  # s for the recorder to close a trial's bag (it waits 10 s at most)
@@ -114,7 +114,10 @@ class Sequencer:
         elif s is State.PREPARING:
             needed = set(FOLLOWERS) if self.hw.homing else self.needed
             if self.ready >= needed:
-                if self.mode == "hardware":
+                if (late := self.hw.late(self.k, self.start_ns)) is not None:  # hardware
+                    self.out.append(act.Log("warn", f"{late}: announced again, later"))
+                    self._prepare()
+                elif self.mode == "hardware":
                     self._start()
                 elif can_reset:
                     self._goto(State.RESETTING)
@@ -166,9 +169,8 @@ class Sequencer:
             self.out.append(act.Log("warn", f"plant reset refused: {message}"))
             now = self.clock.monotonic()
             if now - self.ref_sent > 1.0:
-                # The controllers may all be ready before the plant's subscriptions
-                # matched: it then missed the (volatile) 'prepare', which is not resent
-                # once everyone else is ready, and maybe the reference. Send both again.
+                # All may be ready before the plant matched: it then missed the (volatile,
+                # not resent) 'prepare', and maybe the reference. Send both again.
                 self.out.append(act.ResendReference())
                 self._send_prepare()
                 self.ref_sent = now
@@ -250,6 +252,9 @@ class Sequencer:
 
     def _prepare(self) -> None:
         self.abort_reason = None
+        if self.mode == "hardware" and (why := self.hw.gave_up(self.k)) is not None:
+            self._fail(why)
+            return
         if self.mode == "hardware" and not self.hw.homed:
             self._prepare_homing()
             return
@@ -257,7 +262,7 @@ class Sequencer:
         if self.mode == "hardware":
             if self.hw.latest is None:
                 return
-            self.start_ns = self.hw.latest[0] + self._lead_ns("start_lead")
+            self.start_ns = self.hw.next_start_ns()
         elif self.mode == "realtime":
             self.start_ns = self.clock.wall_ns() + self._lead_ns("realtime_lead", "graph")
         else:
@@ -274,12 +279,8 @@ class Sequencer:
             if self.clock.monotonic() - self.since > self.cfg["graph"]["ready_timeout"]:
                 self._fail("no /joint_states from the arm: cannot home it")
             return
-        if self.hw.attempts > 3:
-            self._fail(f"trial {self.k}: the arm did not settle at q_d(0) in 3 homing moves")
-            return
-        assert self.hw.latest is not None  # a plan needs a sample
-        self.start_ns = self.hw.latest[0] + self._lead_ns("start_lead")
-        self._publish_phase(plan[0], self.hw.homing_feedforward(self.book.memory[0]))
+        self.start_ns = self.hw.next_start_ns()
+        self._publish_phase(plan[0], self.hw.homing_feedforward())
         self._goto(State.PREPARING)
 
     def _start(self) -> None:
@@ -308,9 +309,8 @@ class Sequencer:
 
     def _abort(self, ev: evt.Abort | evt.Fault) -> None:
         """A trip of the safety envelope (``abort``) or a dead contributor (``fault``)."""
-        # A fault aborts the trial but not the run: a stalled node that recovers answers
-        # the next 'prepare'; a dead one does not, and the runner, which sees the process
-        # die, names it and stops the graph.
+        # A fault aborts the trial, not the run: a stalled node that recovers answers the
+        # next 'prepare'; a dead one does not, and the runner names it and stops the graph.
         self.abort_reason = f"{ev.source}: {ev.reason}"
         if isinstance(ev, evt.Fault):
             self.abort_reason += f" (silent {ev.silent_ms:.1f} ms)"
