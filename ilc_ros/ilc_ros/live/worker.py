@@ -27,6 +27,7 @@ from typing import Any
 
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.transport.cdr import cdr_stamp_ns
 
 __all__ = ["FeedProcess", "Decimator", "serve", "cost_line"]
 
@@ -225,8 +226,6 @@ def serve(inp: Connection, out: Connection) -> int:
 
 
 def _stamp(data: bytes) -> int | None:
-    from ilc_ros.transport.cdr import cdr_stamp_ns
-
     try:
         return cdr_stamp_ns(data)
     except IlcError:

@@ -196,6 +196,7 @@ _WAKER = _local.Waker()
 def untaken(data: bytes) -> None:
     """The callback of a tap's subscriptions, which are taken in bulk, never dispatched."""
 
+
 #: Lockstep: messages delivered in process between two looks at DDS (about 50 samples):
 #: a zero-timeout executor dispatch costs 40-100 µs here, most of it a kernel sleep.
 BUS_BURST = 400

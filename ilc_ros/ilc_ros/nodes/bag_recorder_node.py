@@ -84,7 +84,8 @@ class BagRecorderNode(IlcNode):
             self.taps.append((topic, self.tap.create_subscription(
                 _TYPES[ty], topic, untaken, qos, raw=True)))
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
-        self.steady_timer(DRAIN_PERIOD[self.mode] if bus is not None else 0.01, self.tick)
+        # (its own process, separate layout: the lockstep period; it wakes less often)
+        self.steady_timer(DRAIN_PERIOD[self.mode if bus is not None else "lockstep"], self.tick)
 
     def open_bag(self, path: Path, trial: int) -> OffloadedBag:
         return OffloadedBag(self.worker, path, self.recorded, self.config_yaml,
