@@ -5,7 +5,7 @@
 name: hardware
 description: >
   Eq. 33 on the real arm at 200 Hz: the paper's PD, the model law with the gearbox's
-  armature, homing to q_d(0) between trials, tight safety limits.
+  armature, homing between trials and a 0.5 s run-up into eq. 33, tight safety limits.
 
 robot:
   urdf: package://ilc_ros/urdf/open_manipulator_x.urdf
@@ -36,6 +36,11 @@ trial:
                         # the tables are interpolated to each stamp
   iterations: 10
   reference_rate: 100.0
+  run_up: 0.5           # s before eq. 33's t = 0: a homed arm starts at rest and eq. 33 at
+                        # up to 1.18 rad/s. Homing goes to q_d(0) - q̇_d(0) * 0.25 s and the
+                        # trial's first 0.5 s bring the arm into q_d(0) at speed, learned
+                        # with the rest; the RMSE is eq. 33's, after it. Without it the
+                        # start's step was most of the error left (docs/benchmarks.md)
 
 controller:
   # The paper's gains. At 200 Hz they stay well inside the discrete stability limit
@@ -53,9 +58,8 @@ learning:
                         # homed from rest (emulated) 1.74 mrad at trial 5 against the
                         # robust law's 2.28; on the graph 2.0-2.1 (docs/benchmarks.md)
   gamma: 0.8            # below 1: the feedback of a quantised arm is noisier
-  q_cutoff: 4.0         # Hz, upper bound (the design check allows 8): the trial's start
-                        # from rest is the largest error left; learning more of it at
-                        # 6 or 8 Hz ended worse by trial 5 (offline emulation with homing)
+  q_cutoff: 4.0         # Hz, upper bound (the design check allows 8); with the run-up
+                        # 8 Hz gave the same by trial 5 offline, and less margin
   q_order: 2
   feedforward_limit: [1.0, 1.0, 1.0, 1.0]   # N·m: the learned part never dominates
   monitor: rollback
@@ -77,7 +81,7 @@ safety:
   hold_kd: [0.1, 0.1, 0.1, 0.1]
 
 hardware:
-  home_time: 3.0            # s, quintic move to q_d(0) = 0
+  home_time: 3.0            # s, quintic move to the run-up's start (trial.run_up)
   settle_window: 4.0
   settle_time: 0.3
   settle_position: 0.005    # rad, ~3 encoder counts (1.534 mrad each): the trial's initial
@@ -86,9 +90,10 @@ hardware:
                             # gravity the model lacks; 28-43 mrad on the stand-ins), for the
                             # run; the next move then settles
   settle_velocity: 0.05     # rad/s
-  start_lead: 0.5           # s from the latest sample to a trial's start: the composed
-                            # graph answered ready 150-250 ms after a trial's prepare on the
-                            # stand-ins (2 cores, load 1-3), so 0.2 s was announced again
+  start_lead: 1.0           # s from the latest sample to a trial's start: the composed
+                            # graph answered ready 150-680 ms after a trial's prepare on the
+                            # stand-ins (2 cores, load 1-3), so 0.5 s was often announced
+                            # again (that costs twice the lead); the run-up starts from rest
 
 graph:
   ready_timeout: 60.0

@@ -95,11 +95,11 @@ def run_offline(
         if k == 0:
             result.first = data
         if summary is not None:
-            m = data.samples
-            rms_meas = np.sqrt(np.mean((exp.ref.q[:m] - data.q_meas[:m]) ** 2, axis=0))
+            m, s = data.samples, exp.scored_from if data.samples > exp.scored_from else 0
+            rms_meas = np.sqrt(np.mean((exp.ref.q[s:m] - data.q_meas[s:m]) ** 2, axis=0))
             extra = {} if data.aborted is None else {"abort_reason": data.aborted}
             summary.add_trial(k, data.rmse, decision.status, rmse_measured=rms_meas,
-                              max_error=data.max_error, wall_s=round(dt, 3), samples=m,
+                              max_error=data.max_error, wall_s=round(dt, 3), samples=m - s,
                               **extra)
         if progress is not None:
             progress(k, n_iter, data.rmse, dt, decision.status)

@@ -14,6 +14,8 @@ from ilc_ros.core.controllers import inverse_dynamics_table, mix
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError
 from ilc_ros.core.experiment import Experiment, TrialData
 from ilc_ros.core.learning import PaperLaw, RobustLaw
+from ilc_ros.core.metrics import rmse
+from ilc_ros.core.trial import trial_samples
 from ilc_ros.offline import run_offline
 from ilc_ros.summary import load_memory
 
@@ -236,3 +238,25 @@ def test_second_arm_learns(two_link_config: dict[str, Any]) -> None:
     assert np.all(r[4] < 0.3 * r[0]), r  # ... and learned away
     assert np.all(np.diff(r[:3], axis=0) < 0), r
     assert res.status == ["learning"] * 5
+
+
+# -- the run-up ---------------------------------------------------------------------------------
+def test_run_up_comes_before_the_trajectory_and_is_not_scored(paper_config: PaperConfig
+                                                               ) -> None:
+    plain = Experiment(paper_config(), 0.3)
+    exp = Experiment(paper_config("trial.run_up=0.2"), 0.3)
+    assert (exp.n_samples, exp.scored_from, exp.duration) == (500, 200, 0.3)
+    assert trial_samples(exp.cfg, 0.3) == (500, 200)
+    # it starts at rest, and from its end it is the trajectory of a trial without it
+    np.testing.assert_array_equal(exp.ref.qd[0], 0.0)
+    for a, b in ((exp.ref.q, plain.ref.q), (exp.ref.qd, plain.ref.qd)):
+        np.testing.assert_allclose(a[200:], b, rtol=0, atol=1e-9)
+    data = run(exp)
+    np.testing.assert_array_equal(data.rmse, rmse(exp.ref.q[200:], data.q[200:]))
+    assert data.samples == 500
+
+
+def test_run_up_starting_outside_the_limits_is_refused(paper_config: PaperConfig) -> None:
+    # joint1 of eq. 33 starts at 0.84 rad/s: a 10 s run-up would begin 4.2 rad back
+    with pytest.raises(IlcConfigError, match=r"trial\.run_up.*joint1 would start"):
+        Experiment(paper_config("trial.run_up=10.0"), 0.1)

@@ -79,3 +79,17 @@ def test_score_of_no_samples_is_nan_and_zero() -> None:
     assert count == 0 and np.isnan(r).all() and np.isnan(m).all() and r.shape == (3,)
     with pytest.raises(IlcShapeError):
         score(np.zeros((5, 3)), np.zeros((5, 2)))
+
+
+def test_score_from_a_first_sample_leaves_the_rows_before_it_out(
+        rng: np.random.Generator) -> None:
+    a, b = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
+    r, m, c = score(a, b, first=10)
+    np.testing.assert_array_equal(r, rmse(a[10:], b[10:]))
+    np.testing.assert_array_equal(m, max_abs_error(a[10:], b[10:]))
+    assert c == 30
+    # a trial aborted before its first scored row is scored on what it ran
+    b[5:] = np.nan
+    r, _, c = score(a, b, first=10)
+    np.testing.assert_array_equal(r, rmse(a[:5], b[:5]))
+    assert c == 5

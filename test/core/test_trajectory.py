@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
-from ilc_ros.core.trajectory import ReferenceTable, SampledTrajectory, SineTrajectory
+from ilc_ros.core.trajectory import ReferenceTable, RunUp, SampledTrajectory, SineTrajectory
 
 AMP = np.array([0.6, 0.8])
 OMEGA = np.array([2.0, 3.0])
@@ -196,3 +196,43 @@ def test_knots_at_100_hz_match_the_sine_to_rounding() -> None:
     exact = ReferenceTable.sample(traj, 20_000, 1_000_000)
     assert np.max(np.abs(table.q - exact.q)) < 1e-12
     assert np.max(np.abs(table.qdd - exact.qdd)) < 1e-8
+
+
+# -- the run-up (trial.run_up) ----------------------------------------------------------------
+def test_run_up_starts_at_rest_and_joins_the_trajectory_smoothly() -> None:
+    inner, run_s = sine(), 0.5
+    tr = RunUp(inner, run_s)
+    q, qd, qdd = tr.evaluate(np.array([0.0, run_s]))
+    q0, v0, a0 = (x[0] for x in inner.evaluate(np.zeros(1)))
+    np.testing.assert_array_equal(qd[0], 0.0)
+    np.testing.assert_array_equal(qdd[0], 0.0)
+    np.testing.assert_allclose(q[0], q0 - v0 * run_s / 2, rtol=0, atol=1e-15)
+    np.testing.assert_array_equal(tr.start, q[0])
+    # at and after the join it *is* the inner trajectory, delayed by run_s
+    t = np.linspace(run_s, 3.0, 50)
+    for a, b in zip(tr.evaluate(t), inner.evaluate(t - run_s), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-14)
+    # continuous in q, q̇, q̈ across the join (one-sided limits agree)
+    eps = 1e-7
+    below, above = tr.evaluate(np.array([run_s - eps])), tr.evaluate(np.array([run_s + eps]))
+    for a, b, tol in zip(below, above, (1e-6, 1e-5, 1e-3), strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=tol)
+    np.testing.assert_allclose(below[2][0], a0, rtol=0, atol=1e-3 + 1e-6 * np.abs(a0).max())
+
+
+def test_run_up_is_its_own_derivatives_and_monotone_from_phase_zero() -> None:
+    tr, h = RunUp(SineTrajectory(AMP, OMEGA), 0.8), 1e-6
+    t = np.linspace(0.01, 0.79, 40)
+    _, qd, qdd = tr.evaluate(t)
+    qp, qdp, _ = tr.evaluate(t + h)
+    qm, qdm, _ = tr.evaluate(t - h)
+    np.testing.assert_allclose((qp - qm) / (2 * h), qd, rtol=0, atol=1e-7)
+    np.testing.assert_allclose((qdp - qdm) / (2 * h), qdd, rtol=0, atol=1e-6)
+    # a0 = 0: the speed rises monotonically to v0 = A ω, never past it (v0 (3s² - 2s³))
+    assert np.all(np.diff(qd, axis=0) * np.sign(AMP) > 0)
+    assert np.all(np.abs(qd) <= np.abs(AMP * OMEGA) + 1e-12)
+
+
+def test_run_up_must_be_positive() -> None:
+    with pytest.raises(IlcValueError, match="run-up"):
+        RunUp(sine(), 0.0)

@@ -53,8 +53,9 @@ def test_hardware_mode_learns_on_a_standin_arm(tmp_path: Path,
     assert all(1800 <= t["samples"] <= 2100 for t in doc["trials"]), doc["trials"]
     worst = rm.max(axis=1)
     # "within 5 trials": a later trial can be disturbed on a wall-clock arm (the monitor
-    # rolls back then); the learning must have reached a five-fold cut by trial 4.
-    assert worst[1:].min() <= worst[0] / 5, f"worst-joint RMSE per trial {worst}"
+    # rolls back then); the learning must have reached the issue's 12-fold cut by trial 4
+    # (measured: 17.6x by trial 2 of 10 s trials, with the run-up).
+    assert worst[1:].min() <= worst[0] / 12, f"worst-joint RMSE per trial {worst}"
     log = (out / "logs" / "composed.log").read_text()
     assert log.count("homing settled") == 5
     # the bags hold the trials, not the homing moves
@@ -65,21 +66,19 @@ def test_hardware_mode_learns_on_a_standin_arm(tmp_path: Path,
 @pytest.mark.slow  # about 3 min: six 20 s trials and their homing moves
 def test_the_unseen_standin_reaches_the_floor(tmp_path: Path,
                                                ros_graph: dict[str, str]) -> None:
-    """Issue 12 on an arm hardware.yaml was never tuned on: it learns, from rest after homing,
-    without an abort (the floor of the issue, 2 mrad and 12x, is measured by the bench)."""
+    """Issue 12 on an arm hardware.yaml was never tuned on: from rest after homing, through
+    the run-up, it reaches the issue's floor (2 mrad and a 12x cut by trial 5), no abort."""
     out = _run(tmp_path, ros_graph, "unseen", 5)
     doc = json.loads((out / "summary.json").read_text())
     worst = np.array([t["rmse"] for t in doc["trials"]]).max(axis=1)
     status = [t["status"] for t in doc["trials"]]
     assert len(worst) == 6
-    # Measured on the graph (docs/benchmarks.md, 2026-12-16), three runs: 47.8 -> 2.01,
-    # 1.97 and 2.06 mrad at trial 5 (23-24x); trial 5 rolled back in two (joint4 up 12-16 %
-    # on the plateau, over the monitor's 10 %). The issue's floor is the bench's to show;
-    # this guards the learning on an arm it was not tuned on, with room for a slower,
-    # busier CI machine (a wall-clock 200 Hz loop): 8x by trial 5, at most 4 mrad, no
-    # abort. A rollback is the monitor doing its work on a disturbed trial (in a full
-    # CI-like suite trial 3 was rolled back, and trial 5 still reached the figures).
-    assert worst[5] <= 4e-3, f"worst-joint RMSE per trial {worst}"
-    assert worst[0] / worst[5] >= 8, f"worst-joint RMSE per trial {worst}"
+    # Measured on the graph (docs/benchmarks.md, 2026-12-18), with the 0.5 s run-up:
+    # 47.7 -> 0.83 mrad at trial 5 (57x), nothing rolled back. The test asserts the issue's
+    # floor (2 mrad, 12x), with room for a slower, busier CI machine in that margin, and
+    # allows one rollback: the monitor undoing a trial disturbed by the suite's load on a
+    # wall-clock 200 Hz loop (the bench shows none).
+    assert worst[5] <= 2e-3, f"worst-joint RMSE per trial {worst}"
+    assert worst[0] / worst[5] >= 12, f"worst-joint RMSE per trial {worst}"
     assert "aborted" not in status, doc["trials"]
-    assert status.count("rolled_back") <= 2, doc["trials"]
+    assert status.count("rolled_back") <= 1, doc["trials"]

@@ -50,6 +50,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
     "trial": {
         "duration": Key("float", 20.0, "trial length [s]", lo=0.0, positive=True),
         "rate": Key("float", 1000.0, "control rate [Hz]", lo=1.0, hi=20000.0),
+        "run_up": Key("float", 0.0, "before the trajectory's t = 0 the trial spends this "
+                      "long going from rest into q_d(0) at its velocity (learned, not scored; "
+                      "homing goes to where it starts), 0: none [s]", lo=0.0),
         "iterations": Key("int", 10, "learning iterations: trials 0..N are run", lo=0),
         "reference_rate": Key("float", 100.0, "knot rate of /ilc/reference; the control grid "
                               "is quintic-Hermite interpolated from the knots [Hz]", lo=0.0,

@@ -38,6 +38,7 @@ from ilc_ros.core.filters import QFilter
 from ilc_ros.core.model import RobotModel
 from ilc_ros.core.model_law import ModelLaw, linearise, pre_cutoff
 from ilc_ros.core.trajectory import ReferenceTable
+from ilc_ros.core.trial import trial_samples
 
 __all__ = ["DesignReport", "design_check", "loop_matrices", "model_law"]
 
@@ -332,5 +333,5 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
     # Linearise now, at start-up, not after trial 0: an update that takes seconds between
     # trials delays the next homing move (measured on the loaded machine: it then began
     # late and was judged failed at once, with the arm still moving from the trial).
-    law.prepared(max(2, round(float(cfg["trial"]["duration"]) * rate)))
+    law.prepared(max(2, trial_samples(cfg)[0]))
     return law

@@ -22,14 +22,16 @@ from ilc_ros.core.learning import LearningLaw, LearningMonitor, PaperLaw, Robust
 from ilc_ros.core.metrics import max_abs_error, rmse
 from ilc_ros.core.model import RobotModel, resolve_package_uri
 from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
-from ilc_ros.core.safety import Envelope
+from ilc_ros.core.safety import Envelope, check_reference
 from ilc_ros.core.trajectory import (
     Knots,
     ReferenceTable,
+    RunUp,
     SampledTrajectory,
     SineTrajectory,
     Trajectory,
 )
+from ilc_ros.core.trial import trial_samples
 
 __all__ = [
     "Experiment", "TrialData", "build_model", "build_trajectory", "build_plant", "build_pd",
@@ -69,15 +71,19 @@ def build_reference(cfg: dict[str, Any], trajectory: Trajectory, n_samples: int
 
 
 def build_trajectory(cfg: dict[str, Any]) -> Trajectory:
-    """Desired trajectory from ``cfg['trajectory']``."""
+    """Desired trajectory from ``cfg['trajectory']``, after ``trial.run_up`` if any."""
     tr = cfg["trajectory"]
+    traj: Trajectory
     if tr["kind"] == "sine":
-        return SineTrajectory(tr["amplitude"], tr["omega"], tr["phase"], tr["offset"])
-    path = Path(tr["file"])
-    if not path.is_absolute():
-        path = Path(cfg["config_dir"]) / path
-    lam = None if tr["smoothing"] < 0 else tr["smoothing"]
-    return SampledTrajectory.from_csv(path, cfg["robot"]["joints"], lam)
+        traj = SineTrajectory(tr["amplitude"], tr["omega"], tr["phase"], tr["offset"])
+    else:
+        path = Path(tr["file"])
+        if not path.is_absolute():
+            path = Path(cfg["config_dir"]) / path
+        lam = None if tr["smoothing"] < 0 else tr["smoothing"]
+        traj = SampledTrajectory.from_csv(path, cfg["robot"]["joints"], lam)
+    run_up = float(cfg["trial"].get("run_up", 0.0))
+    return RunUp(traj, run_up) if run_up > 0 else traj
 
 
 def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plant:
@@ -158,7 +164,7 @@ class TrialData:
     tau_id, tau_fb, tau_ilc, tau_cmd : (N, n) ndarray [N·m]
         The three parts and the saturated sum actually commanded.
     rmse, max_error : (n,) ndarray [rad]
-        Of ``q`` against the reference, over the samples run.
+        Of ``q`` against the reference, over the samples run after the run-up.
     aborted : str or None
         Why the safety envelope aborted the trial; None when it ran to the end.
     samples : int
@@ -198,7 +204,10 @@ class Experiment:
     period_ns : int
         Control period in integer nanoseconds; sample ``i`` is at ``i * period_ns``.
     n_samples : int
-        Samples per trial, ``round(duration * rate)``.
+        Samples per trial, ``round((run_up + duration) * rate)`` (``trial.run_up``).
+    scored_from : int
+        First sample of the trial's figures, ``round(run_up * rate)``: the run-up is run
+        and learned, and scored apart (0 without one).
     ref : ReferenceTable
     tau_id : (N, n) ndarray [N·m]
     """
@@ -213,8 +222,10 @@ class Experiment:
         self.rate = float(tr["rate"])
         self.period_ns = round(1e9 / self.rate)
         self.period = self.period_ns * 1e-9
-        self.n_samples = round(self.duration * self.rate)
-        if self.n_samples < 2:
+        # The run-up (trial.run_up) comes before the trajectory's t = 0: it is run and learned,
+        # and left out of the trial's figures, which are eq. 33's.
+        self.n_samples, self.scored_from = trial_samples(cfg, self.duration)
+        if self.n_samples - self.scored_from < 2:
             raise IlcConfigError("trial.duration", self.duration, "gives fewer than 2 samples")
         self.model = build_model(cfg) if model is None else model
         self.joints = list(cfg["robot"]["joints"])
@@ -227,42 +238,10 @@ class Experiment:
         self.knots = Knots.sample(self.trajectory, (self.n_samples - 1) * self.period_ns,
                                   knot_ns)
         self.ref = ReferenceTable.from_knots(self.knots, self.n_samples, self.period_ns)
-        self._check_limits()
+        # whether a configuration is valid must not depend on the trial length
+        check_reference(cfg, self.joints, self.model.lower, self.model.upper,
+                        self.trajectory, self.ref.q, self.rate)
         self.tau_id = inverse_dynamics_table(self.model, self.ref)
-
-    def _check_limits(self) -> None:
-        """Reject a trajectory that leaves the joint limits anywhere, not only in this trial.
-
-        Whether a configuration is valid must not depend on the trial length (a short
-        ``--duration`` smoke run would otherwise accept a sine that hits a limit later):
-        a sine is checked over its whole swing ``offset ± |amplitude|``, a sampled
-        trajectory over the whole time span of its file, both together with the samples
-        of this trial.
-        """
-        tr = self.cfg["trajectory"]
-        key = "trajectory.amplitude" if tr["kind"] == "sine" else "trajectory.file"
-        # The abort envelope's margin counts: a reference inside it would abort every trial.
-        margin = float(self.cfg["safety"]["limit_margin"])
-        lo, hi = self.model.lower + margin, self.model.upper - margin
-        qmin, qmax = self.ref.q.min(axis=0), self.ref.q.max(axis=0)
-        if isinstance(self.trajectory, SineTrajectory):
-            swing = np.abs(self.trajectory.amplitude)
-            qmin = np.minimum(qmin, self.trajectory.offset - swing)
-            qmax = np.maximum(qmax, self.trajectory.offset + swing)
-        elif isinstance(self.trajectory, SampledTrajectory):
-            span = self.trajectory.t1 - self.trajectory.t0
-            t = np.linspace(self.trajectory.t0, self.trajectory.t1,
-                            max(2, round(span * self.rate) + 1))
-            q_all = self.trajectory.evaluate(t)[0]
-            qmin = np.minimum(qmin, q_all.min(axis=0))
-            qmax = np.maximum(qmax, q_all.max(axis=0))
-        for j, name in enumerate(self.joints):
-            if qmin[j] < lo[j] or qmax[j] > hi[j]:
-                raise IlcConfigError(
-                    key, tr[key.split(".")[1]],
-                    f"{name} reaches [{qmin[j]:.4f}, {qmax[j]:.4f}] rad, outside its limits "
-                    f"less safety.limit_margin [{lo[j]:.4f}, {hi[j]:.4f}] rad",
-                )
 
     # -- factories shared with the nodes ----------------------------------------------------
     def make_envelope(self) -> Envelope:
@@ -343,6 +322,7 @@ class Experiment:
             fb_log[i] = tau_pd
             cmd_log[i] = tau
             step(tau)
+        s = self.scored_from if done > self.scored_from else 0  # (an abort in the run-up)
         return TrialData(q_log, qm_log, self.tau_id, fb_log, memory, cmd_log,
-                         rmse(ref.q[:done], q_log[:done]),
-                         max_abs_error(ref.q[:done], q_log[:done]), aborted, done)
+                         rmse(ref.q[s:done], q_log[s:done]),
+                         max_abs_error(ref.q[s:done], q_log[s:done]), aborted, done)

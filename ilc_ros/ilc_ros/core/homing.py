@@ -217,16 +217,18 @@ class HardwarePhase:
         """RMSE and max error (n,) [rad] of the recorded samples against q_d at their stamps.
 
         Samples arrive at the arm's rate and stamps, not on the control grid, so q_d is
-        linearly interpolated between grid samples at each stamp.
+        linearly interpolated between grid samples at each stamp. Those of the run-up
+        (``trial.run_up``) are left out, as :func:`~ilc_ros.core.metrics.score` does.
         """
         ref, period = self.exp.ref.q, self.exp.period_ns
-        q_des, q_meas = [], []
+        q_des, q_meas, first = [], [], 0
         for ns, q in self.samples:
             loc = locate(ns, start_ns, period, len(ref))
             if loc is None:
                 continue
             q_des.append(interpolate(ref, *loc))
             q_meas.append(q)
+            first += loc[0] < self.exp.scored_from
         self.samples = []
         n = self.exp.n
-        return score(np.array(q_des).reshape(-1, n), np.array(q_meas).reshape(-1, n))
+        return score(np.array(q_des).reshape(-1, n), np.array(q_meas).reshape(-1, n), first)

@@ -38,7 +38,8 @@ def max_abs_error(q_des: FloatArray, q: FloatArray) -> FloatArray:
     return np.asarray(np.max(np.abs(_err(q_des, q)), axis=0))
 
 
-def score(q_des: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray, int]:
+def score(q_des: FloatArray, q: FloatArray, first: int = 0
+          ) -> tuple[FloatArray, FloatArray, int]:
     """A trial's figures from the samples it has: rows of ``q`` with a NaN are missing.
 
     Parameters
@@ -46,6 +47,9 @@ def score(q_des: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray, int
     q_des, q : (N, n) ndarray [rad]
         Desired and actual positions, row by row; a sample never received is a row of
         ``q`` holding a NaN.
+    first : int
+        Rows before it are left out (a trial's run-up, ``trial.run_up``), unless no row
+        after it is present: a trial aborted in its run-up is scored on what it ran.
 
     Returns
     -------
@@ -64,6 +68,8 @@ def score(q_des: FloatArray, q: FloatArray) -> tuple[FloatArray, FloatArray, int
     if a.ndim != 2 or a.shape != b.shape:
         raise IlcShapeError(f"q_des {a.shape} and q {b.shape} must be equal (N, n)")
     got = ~np.isnan(b).any(axis=1)
+    if first > 0 and got[first:].any():
+        got[:first] = False
     count = int(np.count_nonzero(got))
     if not count:
         nan = np.full(a.shape[1], np.nan)

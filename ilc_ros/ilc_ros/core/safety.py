@@ -13,15 +13,16 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.joints import JointMap
+from ilc_ros.core.trajectory import RunUp, SampledTrajectory, SineTrajectory, Trajectory
 
-__all__ = ["Envelope", "Watchdog", "JointSample", "StateGuard"]
+__all__ = ["Envelope", "Watchdog", "JointSample", "StateGuard", "check_reference"]
 
 
 @dataclass(frozen=True)
@@ -257,3 +258,65 @@ class StateGuard:
             self.jmap.take(msg.name, msg.effort, "effort")
         self.last_ns = ns
         return ns, q, v if velocity else None
+
+
+def check_reference(cfg: dict[str, Any], joints: Sequence[str], lower: FloatArray,
+                    upper: FloatArray, traj: Trajectory, ref_q: FloatArray, rate: float
+                    ) -> None:
+    """Reject a trajectory that leaves the joint limits anywhere, not only in this trial.
+
+    Whether a configuration is valid must not depend on the trial length (a short
+    ``--duration`` smoke run would otherwise accept a sine that hits a limit later):
+    a sine is checked over its whole swing ``offset ± |amplitude|``, a sampled
+    trajectory over the whole time span of its file, both together with the trial's
+    samples ``ref_q`` (N, n) [rad], and a run-up's first pose on its own.
+
+    Parameters
+    ----------
+    cfg : dict
+        The configuration (``trajectory``, ``trial.run_up``, ``safety.limit_margin``).
+    joints : sequence of str
+    lower, upper : (n,) ndarray [rad]
+        The model's joint limits.
+    traj : Trajectory
+    ref_q : (N, n) ndarray [rad]
+    rate : float [Hz]
+        The control rate a sampled trajectory is checked at.
+
+    Raises
+    ------
+    IlcConfigError
+        Naming the key to change.
+    """
+    tr = cfg["trajectory"]
+    key = "trajectory.amplitude" if tr["kind"] == "sine" else "trajectory.file"
+    # The abort envelope's margin counts: a reference inside it would abort every trial.
+    margin = float(cfg["safety"]["limit_margin"])
+    lo, hi = lower + margin, upper - margin
+    if isinstance(traj, RunUp):
+        pre = traj.start
+        for j, name in enumerate(joints):
+            if not lo[j] <= pre[j] <= hi[j]:
+                raise IlcConfigError(
+                    "trial.run_up", cfg["trial"]["run_up"],
+                    f"{name} would start its run-up at {pre[j]:.4f} rad, outside its "
+                    f"limits less safety.limit_margin [{lo[j]:.4f}, {hi[j]:.4f}] rad")
+        traj = traj.inner
+    qmin, qmax = ref_q.min(axis=0), ref_q.max(axis=0)
+    if isinstance(traj, SineTrajectory):
+        swing = np.abs(traj.amplitude)
+        qmin = np.minimum(qmin, traj.offset - swing)
+        qmax = np.maximum(qmax, traj.offset + swing)
+    elif isinstance(traj, SampledTrajectory):
+        span = traj.t1 - traj.t0
+        t = np.linspace(traj.t0, traj.t1, max(2, round(span * rate) + 1))
+        q_all = traj.evaluate(t)[0]
+        qmin = np.minimum(qmin, q_all.min(axis=0))
+        qmax = np.maximum(qmax, q_all.max(axis=0))
+    for j, name in enumerate(joints):
+        if qmin[j] < lo[j] or qmax[j] > hi[j]:
+            raise IlcConfigError(
+                key, tr[key.split(".")[1]],
+                f"{name} reaches [{qmin[j]:.4f}, {qmax[j]:.4f}] rad, outside its limits "
+                f"less safety.limit_margin [{lo[j]:.4f}, {hi[j]:.4f}] rad",
+            )

@@ -290,7 +290,7 @@ class Sequencer:
 
     def _end_trial(self) -> None:
         r, max_err, count = self.hw.score(self.start_ns) if self.mode == "hardware" \
-            else score(self.exp.ref.q, self.q)
+            else score(self.exp.ref.q, self.q, self.exp.scored_from)
         if not count:
             self._fail(f"trial {self.k}: no samples were received")
             return

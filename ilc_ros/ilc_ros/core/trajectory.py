@@ -2,7 +2,7 @@
 
 Two kinds: the paper's sines (eq. 33) and a trajectory sampled in a CSV file, fitted
 with a smoothing spline so its first and second derivatives are continuous
-(assumption A1).
+(assumption A1). :class:`RunUp` puts a start from rest before either (``trial.run_up``).
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from scipy.interpolate import make_smoothing_spline
 from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
 
-__all__ = ["Trajectory", "SineTrajectory", "SampledTrajectory", "ReferenceTable", "Knots",
-           "hermite5"]
+__all__ = ["Trajectory", "SineTrajectory", "SampledTrajectory", "RunUp", "ReferenceTable",
+           "Knots", "hermite5"]
 
 
 class Trajectory(Protocol):
@@ -152,6 +152,51 @@ class SampledTrajectory:
         q = np.column_stack([s(tc) for s in self._splines])
         qd = np.column_stack([s.derivative(1)(tc) for s in self._splines]) * inside
         qdd = np.column_stack([s.derivative(2)(tc) for s in self._splines]) * inside
+        return q, qd, qdd
+
+
+class RunUp:
+    """``inner`` delayed by ``run_up`` [s], after a start from rest that reaches its state.
+
+    Eq. 33 starts moving (q̇_d(0) = A ω), and an arm homed between trials starts at rest:
+    the velocity step is an error in the first samples that no causal learning removes
+    (on the 200 Hz stand-in arms it was most of the worst joint's RMSE after five trials).
+    Over ``[0, run_up)`` this trajectory instead goes from rest at
+    ``q0 - v0 run_up / 2`` to ``inner``'s ``(q0, v0, a0)`` at ``t = run_up`` by a quintic,
+    so the whole trial, run-up included, is smooth and repeats from rest: the law learns
+    the run-up too. With ``a0 = 0`` (a sine from phase 0) the quintic is
+    ``v0 run_up (s³ - s⁴ / 2)``: its speed rises monotonically, ``v0 (3s² - 2s³)``.
+
+    Parameters
+    ----------
+    inner : Trajectory
+    run_up : float [s], > 0
+    """
+
+    def __init__(self, inner: Trajectory, run_up: float) -> None:
+        if not run_up > 0:
+            raise IlcValueError(f"run-up must be > 0 s, got {run_up}")
+        t_ns = np.array([0, round(run_up * 1e9)], dtype=np.int64)
+        # in whole nanoseconds, as the grid's times are formed
+        self.inner, self.run_up, self.n = inner, float(t_ns[1] * 1e-9), inner.n
+        q0, v0, a0 = (x[0] for x in inner.evaluate(np.zeros(1)))
+        zero = np.zeros(self.n)
+        self._ramp = Knots(t_ns, np.vstack([q0 - v0 * self.run_up / 2, q0]),
+                           np.vstack([zero, v0]), np.vstack([zero, a0]))
+
+    @property
+    def start(self) -> FloatArray:
+        """The rest pose the trial starts from, (n,) [rad] (homing goes there)."""
+        return np.asarray(self._ramp.q[0])
+
+    def evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """See :class:`Trajectory`; before 0 the rest pose, at rest."""
+        tt = _times(t)
+        q, qd, qdd = self.inner.evaluate(tt - self.run_up)
+        ramp = tt < self.run_up
+        if np.any(ramp):
+            tr = np.clip(tt[ramp], 0.0, self.run_up)
+            q[ramp], qd[ramp], qdd[ramp] = hermite5(self._ramp, tr)
         return q, qd, qdd
 
 

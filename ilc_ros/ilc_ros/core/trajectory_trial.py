@@ -265,7 +265,7 @@ class TrajectoryTrials:
 
     def _end(self) -> list[Action]:
         q, v = self.grid()
-        rmse, max_err, count = score(self.exp.ref.q, q)
+        rmse, max_err, count = score(self.exp.ref.q, q, self.exp.scored_from)
         aborted = self.abort_reason is not None
         if not count and not aborted:
             return self._fail(f"trial {self.k}: no samples were received")

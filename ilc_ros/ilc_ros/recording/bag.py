@@ -20,7 +20,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.joints import JointMap
 from ilc_ros.core.reference_ilc import resample
 from ilc_ros.core.trajectory import ReferenceTable
-from ilc_ros.core.trial import grid_index
+from ilc_ros.core.trial import grid_index, trial_samples
 from ilc_ros.recording.catalog import mcap_metadata, trial_index_of
 from ilc_ros.recording.layout import BAG_METADATA, CONFIG_ATTACHMENT, CONFIG_METADATA, BagError
 from ilc_ros.recording.recovery import bag_status
@@ -120,7 +120,7 @@ def _read_joint_states(grid: _Grid, topic: str, msgs: list[Any]) -> _Stamped:
     return out
 
 
-def _reference(msg: Any, grid: tuple[int, int] | None
+def _reference(msg: Any, grid: tuple[int, int, int] | None
                ) -> tuple[list[str], int, int, np.ndarray, np.ndarray, np.ndarray]:
     """Joints, start, period and the reference on the control grid.
 
@@ -145,7 +145,7 @@ def _reference(msg: Any, grid: tuple[int, int] | None
             raise BagError(f"{tp.REFERENCE}: points are not a uniform grid and the bag has no "
                            "trial configuration to say where the samples lie")
         return joints, start, period, q, qd, qdd
-    n_s, period = grid
+    n_s, period, _ = grid
     try:
         table = ReferenceTable.from_knots(knots, n_s, period)
     except IlcError as exc:
@@ -153,14 +153,14 @@ def _reference(msg: Any, grid: tuple[int, int] | None
     return joints, start, period, table.q, table.qd, table.qdd
 
 
-def _grid_of(config: dict[str, Any]) -> tuple[int, int] | None:
-    """``(n_samples, period_ns)`` of a trial from its configuration, as Experiment forms them."""
+def _grid_of(config: dict[str, Any]) -> tuple[int, int, int] | None:
+    """``(n_samples, period_ns, scored_from)`` of a trial from its configuration, as
+    Experiment forms them (:func:`~ilc_ros.core.experiment.trial_samples`)."""
     try:
-        rate = float(config["trial"]["rate"])
-        duration = float(config["trial"]["duration"])
-    except (KeyError, TypeError, ValueError):
+        n_s, first = trial_samples(config)
+        return n_s, round(1e9 / float(config["trial"]["rate"])), first
+    except (KeyError, TypeError, ValueError, ZeroDivisionError):
         return None
-    return round(duration * rate), round(1e9 / rate)
 
 
 def _matrix(msg: Any, n_s: int, n: int, topic: str) -> np.ndarray:
@@ -249,8 +249,11 @@ class OpenBag:
                 raise BagError(f"{self.path}: no {tp.REFERENCE} stamped with the start event's "
                                f"start_ns {start_ns_ev}")
             ref_msg = match[-1]
+        grid = _grid_of(self.config)
         (self.joints, self.start_ns, self.period_ns, self.q_des, self.qd_des,
-         self.qdd_des) = _reference(ref_msg, _grid_of(self.config))
+         self.qdd_des) = _reference(ref_msg, grid)
+        #: first sample of the trial's figures: after its run-up (``trial.run_up``)
+        self.scored_from = grid[2] if grid is not None else 0
         self.n_samples, self.n = self.q_des.shape
         self.grid = _Grid(self.start_ns, self.period_ns, self.n_samples, self.joints)
 

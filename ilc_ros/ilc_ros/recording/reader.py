@@ -120,14 +120,15 @@ def read_trial_bag(path: Path, topics: Collection[str] | None = None) -> TrialRe
         feedforward_next=bag.matrix(tp.FEEDFORWARD_NEXT, after_start=True, last=True),
         events=bag.events, config=bag.config, config_yaml=bag.config_yaml,
         message_counts=dict(bag.counts), missing=missing, off_grid=off_grid, duplicates=dups,
-        malformed=malformed,
+        malformed=malformed, scored_from=bag.scored_from,
     )
 
 
 def rmse_from_bag(path: Path) -> FloatArray:
     """Per-joint RMSE of a trial recomputed from its bag alone, as the runner computes it.
 
-    ``ilc_ros.core.metrics.rmse(q_des, q)`` over samples 0..N-1 (N = reference points),
+    ``ilc_ros.core.metrics.rmse(q_des, q)`` over samples 0..N-1 (N = reference points)
+    from the end of the run-up (``trial.run_up``),
     with q_des from ``/ilc/reference`` and q the plant's true positions
     (``/sim/true_trajectory``, else ``/sim/true_joint_states``), else the measured
     ``/joint_states`` (hardware); the float64 values of the messages, unchanged. Samples
@@ -148,4 +149,4 @@ def rmse_from_bag(path: Path) -> FloatArray:
     if source != tp.TRUE_TRAJECTORY:
         bag = OpenBag(Path(path), RMSE_TOPICS)
         q, _ = bag.q()
-    return rmse_present(bag.q_des, q)
+    return rmse_present(bag.q_des, q, bag.scored_from)

@@ -112,6 +112,7 @@ class TrialRecord:
     off_grid: dict[str, int] = field(default_factory=dict)
     duplicates: dict[str, int] = field(default_factory=dict)
     malformed: dict[str, int] = field(default_factory=dict)
+    scored_from: int = 0  #: first sample of the trial's figures (after ``trial.run_up``)
 
     @property
     def n_samples(self) -> int:
@@ -126,14 +127,16 @@ class TrialRecord:
     def rmse(self) -> FloatArray:
         """Per-joint RMSE of :attr:`q` against :attr:`q_des`, (n,) [rad].
 
-        :func:`ilc_ros.core.metrics.rmse` over samples 0..N-1, leaving out samples without
-        a position (none in a complete trial), as the iteration manager does.
+        :func:`ilc_ros.core.metrics.rmse` over samples 0..N-1 after the run-up
+        (``trial.run_up``), leaving out samples without a position (none in a complete
+        trial), as the iteration manager does.
         """
-        return rmse_present(self.q_des, self.q)
+        return rmse_present(self.q_des, self.q, self.scored_from)
 
 
 
 
-def rmse_present(q_des: FloatArray, q: FloatArray) -> FloatArray:
-    """RMSE over the samples that have a position, as the iteration manager scores them."""
-    return score(q_des, q)[0]
+def rmse_present(q_des: FloatArray, q: FloatArray, first: int = 0) -> FloatArray:
+    """RMSE over the samples that have a position from sample ``first`` (after the run-up),
+    as the iteration manager scores them."""
+    return score(q_des, q, first)[0]
