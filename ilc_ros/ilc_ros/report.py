@@ -79,11 +79,14 @@ def _fmt_row(values: Sequence[float] | FloatArray) -> str:
     return "".join(f"{v:>11.6f}" for v in values)
 
 
-def _zoom_window(t: FloatArray, q_des: FloatArray, q_first: FloatArray) -> tuple[int, int]:
-    """Sample range around the first trial's largest error: about 4 % of the trial."""
+def _zoom_window(t: FloatArray, q_des: FloatArray, q_first: FloatArray, first: int = 0
+                 ) -> tuple[int, int]:
+    """Sample range around the first trial's largest error from sample ``first`` (after the
+    run-up, which is not scored): about 4 % of the trial."""
     n_s = t.shape[0]
     err = np.abs(q_first - q_des)
     err = np.where(np.isnan(err), -1.0, err)
+    err[:first] = -1.0
     c = int(np.argmax(err))
     half = max(10, n_s // 50)
     lo = max(0, c - half)
@@ -127,8 +130,12 @@ def _fig3(first: TrialRecord, last: TrialRecord, k_first: int, k_last: int,
     axes = fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0]
     lab_first = f"trial {k_first} (before learning)" if k_first == 0 else f"trial {k_first}"
     lab_last = f"trial {k_last} (after {k_last} iterations)"
-    t = first.t
+    s = first.scored_from  # the run-up (trial.run_up), shaded, before the trajectory's t = 0
+    t = first.t - first.t[s]
     for j, ax in enumerate(axes):
+        if s:
+            ax.axvspan(float(t[0]), 0.0, color="0.92", zorder=0,
+                       label="run-up (not scored)" if j == 0 else None)
         curves = ((first.q_des[:, j], "k-", 1.8, "desired $q_d$"),
                   (first.q[:, j], "b--", 1.1, lab_first),
                   (last.q[:, j], "r-.", 1.1, lab_last))
@@ -136,7 +143,7 @@ def _fig3(first: TrialRecord, last: TrialRecord, k_first: int, k_last: int,
             ax.plot(t, y, style, lw=lw, label=label)
         ax.set_ylabel(f"{first.joints[j]} [rad]")
         ax.grid(alpha=0.3)
-        lo, hi = _zoom_window(t, first.q_des[:, j], first.q[:, j])
+        lo, hi = _zoom_window(t, first.q_des[:, j], first.q[:, j], s)
         ins = ax.inset_axes(_inset_box(ax, t, [c[0] for c in curves], lo, hi))
         seg = slice(lo, hi)
         for y, style, lw, _ in curves:
@@ -153,7 +160,7 @@ def _fig3(first: TrialRecord, last: TrialRecord, k_first: int, k_last: int,
         ins.set_facecolor("white")
         ins.grid(alpha=0.3)
         ax.indicate_inset_zoom(ins, edgecolor="0.35")
-    axes[0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=3, fontsize=9,
+    axes[0].legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=4 if s else 3, fontsize=9,
                    frameon=False)
     axes[-1].set_xlabel("time t [s]")
     fig.suptitle("Tracking per joint: desired trajectory, first and last trial "

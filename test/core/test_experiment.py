@@ -256,6 +256,11 @@ def test_run_up_comes_before_the_trajectory_and_is_not_scored(paper_config: Pape
     assert data.samples == 500
 
 
+def test_run_up_between_samples_is_refused(paper_config: PaperConfig) -> None:
+    with pytest.raises(IlcConfigError, match=r"trial\.run_up.*whole number of control periods"):
+        Experiment(paper_config("trial.run_up=0.0125", "trial.rate=200.0"), 0.1)
+
+
 def test_run_up_starting_outside_the_limits_is_refused(paper_config: PaperConfig) -> None:
     # joint1 of eq. 33 starts at 0.84 rad/s: a 10 s run-up would begin 4.2 rad back
     with pytest.raises(IlcConfigError, match=r"trial\.run_up.*joint1 would start"):

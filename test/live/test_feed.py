@@ -196,3 +196,28 @@ def test_feed_that_missed_the_events_takes_the_grid_from_the_reference() -> None
     qd = decode(dict((c, d) for c, d, _ in out)[DESIRED], "sensor_msgs/msg/JointState")
     np.testing.assert_allclose(qd.position, 0.02 * np.array([1, 2, 3, 4]), atol=1e-12)
     assert feed.progress()["of"] == 51  # knots to 50 ms at 1 ms
+
+
+def test_feed_leaves_the_run_up_out_of_the_running_rmse() -> None:
+    from ilc_ros.core.trajectory import Knots
+    from ilc_ros.transport.cdr import JointStateWriter
+    from ilc_ros.transport.messages import reference_msg
+    from rclpy.serialization import serialize_message
+
+    feed = LiveFeed(JOINTS, URDF, lambda c, d, t: None, scored_from=20)
+    start, period, n = 10**9, 10**6, 50
+    knots = Knots(np.arange(6, dtype=np.int64) * 10_000_000, np.zeros((6, 4)),
+                  np.zeros((6, 4)), np.zeros((6, 4)))
+    feed.on_message(topics.REFERENCE, serialize_message(reference_msg(knots, JOINTS, start)),
+                    start)
+    feed.on_message(topics.EVENTS, _event("prepare", 0, start_ns=start, n_samples=n,
+                                          period_ns=period), start)
+    w = JointStateWriter(JOINTS)
+    for i, err in ((5, 1.0), (19, 1.0), (20, 0.002), (30, 0.004)):  # run-up: 1 rad off
+        ns = start + i * period
+        feed.on_message(topics.JOINT_STATES, w.state(ns, np.full(4, err), np.zeros(4),
+                                                     np.zeros(4)), ns)
+    p = feed.progress()
+    assert p["sample"] == 31
+    # (rounded to 1 µrad; the run-up, 1 rad off, would give ~0.28 rad)
+    np.testing.assert_allclose(p["rmse"], np.sqrt((0.002**2 + 0.004**2) / 2), atol=1e-6)

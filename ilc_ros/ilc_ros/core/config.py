@@ -161,7 +161,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "time [Hz], every (trial.rate / rate)-th; 0: every sample", lo=0.0),
     },
     "hardware": {
-        "home_time": Key("float", 3.0, "homing: quintic move to q_d(0) lasts this long [s]",
+        "home_time": Key("float", 3.0, "homing: quintic move to the trial's first pose "
+                         "(q_d(0), or the run-up's start) lasts this long [s]",
                          lo=0.0, positive=True),
         "settle_window": Key("float", 3.0, "homing: time allowed after the move to settle [s]",
                              lo=0.0, positive=True),

@@ -223,7 +223,12 @@ class Experiment:
         self.period_ns = round(1e9 / self.rate)
         self.period = self.period_ns * 1e-9
         # The run-up (trial.run_up) comes before the trajectory's t = 0: it is run and learned,
-        # and left out of the trial's figures, which are eq. 33's.
+        # and left out of the trial's figures, which are eq. 33's. It ends on a sample, so
+        # that the figures begin exactly where the trajectory does.
+        run_up = float(tr.get("run_up", 0.0))
+        if abs(run_up * self.rate - round(run_up * self.rate)) > 1e-6:
+            raise IlcConfigError("trial.run_up", run_up, "must be a whole number of control "
+                                 f"periods (1 / trial.rate = {1 / self.rate:g} s)")
         self.n_samples, self.scored_from = trial_samples(cfg, self.duration)
         if self.n_samples - self.scored_from < 2:
             raise IlcConfigError("trial.duration", self.duration, "gives fewer than 2 samples")

@@ -1,6 +1,7 @@
 """Homing a real arm between trials (assumption A2 without a reset service).
 
-A quintic move from where the arm is to q_d(0), with zero velocity and acceleration at
+A quintic move from where the arm is to the trial's first pose (q_d(0), or where its
+run-up starts: ``trial.run_up``), with zero velocity and acceleration at
 both ends, then a hold; the manager runs it as a trial the controllers track (PD plus
 the ID feedforward, which includes gravity) and checks with :class:`SettleMonitor` that
 the arm has settled before the real trial starts. :class:`HardwarePhase` holds the
@@ -158,7 +159,7 @@ class HardwarePhase:
     def gave_up(self, k: int) -> str | None:
         """Why trial k cannot go on (three homing moves, or too many late readies), or None."""
         if not self.homed and self.attempts >= 3:
-            return f"trial {k}: the arm did not settle at q_d(0) in 3 homing moves"
+            return f"trial {k}: the arm did not settle at the trial's first pose in 3 moves"
         if self.late_starts > LATE_STARTS:
             return (f"trial {k}: the controllers were ready too late for its start "
                     f"{LATE_STARTS + 1} times: raise hardware.start_lead")

@@ -161,7 +161,8 @@ class LiveFeed:
     """
 
     def __init__(self, joints: list[str], urdf: Path, emit: Emit,
-                 wanted: Callable[[str], bool] | None = None, period_ns: int = 0) -> None:
+                 wanted: Callable[[str], bool] | None = None, period_ns: int = 0,
+                 scored_from: int = 0) -> None:
         self.joints = list(joints)
         self.emit = emit
         self.wanted_out = wanted or (lambda _c: True)
@@ -173,6 +174,7 @@ class LiveFeed:
         self.reference: bytes | None = None
         self.trial, self.start_ns, self.n_samples, self.period_ns = -1, 0, 0, 1
         self.default_period = period_ns  #: the control grid when no event announced it
+        self.scored_from = scored_from  #: the run-up's samples (trial.run_up) are not scored
         self.now_ns = 0  #: the latest sample stamp (the experiment's clock)
         self.next_tf = 0
         self.sum_sq = np.zeros(len(self.joints))
@@ -280,8 +282,9 @@ class LiveFeed:
         qd, vd = table.q[i], table.qd[i]
         err = qd - q
         if i >= self.index:  # a resent sample is counted once
-            self.sum_sq += err * err
-            self.count += 1
+            if i >= self.scored_from:
+                self.sum_sq += err * err
+                self.count += 1
             self.index = i + 1
         if self.wanted_out(DESIRED):
             self.emit(DESIRED, self.js.fill(js.ns, qd, vd), log_ns)

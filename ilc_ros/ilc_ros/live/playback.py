@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.trial import trial_samples
 from ilc_ros.live.arm import ArmKinematics, display_urdf
 from ilc_ros.live.feed import (
     ROBOT_DESCRIPTION,
@@ -81,6 +82,7 @@ class RunPlayer:
             raise IlcConfigError("RUN_DIR", str(run_dir), f"no summary.json: {exc}") from None
         cfg = doc["config"]
         self.joints = list(cfg["robot"]["joints"])
+        self.scored_from = trial_samples(cfg)[1]  # the run-up's samples are not scored
         self.urdf = resolve_package_uri(cfg["robot"]["urdf"], Path(cfg.get("config_dir", ".")))
         spans = []
         for bag in sorted((run_dir / "bags").glob("trial_*")):
@@ -122,7 +124,8 @@ class RunPlayer:
         from mcap.reader import make_reader
 
         out: list[tuple[int, str, bytes]] = []
-        feed = LiveFeed(self.joints, self.urdf, lambda c, d, t: out.append((t, c, d)))
+        feed = LiveFeed(self.joints, self.urdf, lambda c, d, t: out.append((t, c, d)),
+                        scored_from=self.scored_from)
         with self.trials[i].path.open("rb") as fh:
             for _, ch, m in make_reader(fh).iter_messages(log_time_order=True):
                 feed.on_message(ch.topic, m.data, m.log_time)

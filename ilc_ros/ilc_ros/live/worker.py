@@ -41,7 +41,8 @@ class FeedProcess:
     """Parent side: start the child with ``spec`` and feed it batches without blocking.
 
     ``spec`` holds ``joints``, ``urdf`` (path), ``address`` (``HOST:PORT`` or empty: no
-    server) and ``progress`` (path of the progress file or empty).
+    server), ``progress`` (path of the progress file or empty), and optionally
+    ``period_ns`` and ``scored_from`` (the first sample after the run-up).
     """
 
     def __init__(self, spec: dict[str, Any]) -> None:
@@ -177,7 +178,8 @@ def serve(inp: Connection, out: Connection) -> int:
 
             server = LiveServer(*parse_address(spec["address"], "live.address"))
         feed = LiveFeed(spec["joints"], Path(spec["urdf"]), server.emit if server else _drop,
-                        server.wanted if server else _never, int(spec.get("period_ns", 0)))
+                        server.wanted if server else _never, int(spec.get("period_ns", 0)),
+                        int(spec.get("scored_from", 0)))
     except IlcError as exc:
         out.send(("error", str(exc)))
         return 2

@@ -27,6 +27,7 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.core.model import resolve_package_uri
+from ilc_ros.core.trial import trial_samples
 from ilc_ros.live.worker import Decimator, FeedProcess, cost_line
 from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run, untaken
@@ -35,9 +36,8 @@ from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run, untaken
 #: the take shares the plant's thread in the composed layout and must stay short.
 DRAIN_PERIOD = {"lockstep": 0.01, "realtime": 0.002, "hardware": 0.002}
 RETAP = 0.1  #: how often [s] the subscriptions follow what the clients take
-#: The samples best effort: the writers keep no history and await no acknowledgement for
-#: the view (a reliable reader made every publish pay for it), and what the view cannot
-#: take in time it loses, not the graph. 500 deep: 5 takes' worth in lockstep.
+#: Best effort: no writer keeps history or awaits acks for the view (a reliable reader made
+#: every publish pay), and the view, not the graph, loses what it can't take. 5 takes deep.
 VIEW_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
                       reliability=ReliabilityPolicy.BEST_EFFORT)
 _TYPES = {topics.REFERENCE: JointTrajectory, topics.COMMANDS: Float64MultiArray}
@@ -61,6 +61,7 @@ class LiveViewNode(IlcNode):
                               self.period_ns).keep
         self.feed = FeedProcess({
             "joints": self.joints, "address": address, "period_ns": self.period_ns,
+            "scored_from": trial_samples(self.cfg)[1],
             "urdf": str(resolve_package_uri(self.cfg["robot"]["urdf"])),
             "progress": str(Path(out) / "logs" / "progress.json") if progress and out else ""})
         if address:
@@ -110,8 +111,7 @@ class LiveViewNode(IlcNode):
 
     def drain(self) -> None:
         """Take every queued message, in the order received, into the batch."""
-        got, keep = self.batch, self.keep
-        start = len(got)
+        got, keep, start = self.batch, self.keep, len(self.batch)
         for topic, sub in self.taps.items():
             take, ty = sub.handle.take_message, sub.msg_type
             while (item := take(ty, True)) is not None:

@@ -124,8 +124,8 @@ def _reference(msg: Any, grid: tuple[int, int, int] | None
                ) -> tuple[list[str], int, int, np.ndarray, np.ndarray, np.ndarray]:
     """Joints, start, period and the reference on the control grid.
 
-    ``/ilc/reference`` carries knots; ``grid = (n_samples, period_ns)`` (from the bag's
-    configuration) says where the control samples lie, and the table is built with the
+    ``/ilc/reference`` carries knots; ``grid = (n_samples, period_ns, scored_from)`` (from the
+    bag's configuration) says where the control samples lie, and the table is built with the
     same :meth:`ReferenceTable.from_knots` the runner used, so it is bit-identical. Without
     a grid the points themselves must be the grid (uniform, from 0).
     """
@@ -155,7 +155,7 @@ def _reference(msg: Any, grid: tuple[int, int, int] | None
 
 def _grid_of(config: dict[str, Any]) -> tuple[int, int, int] | None:
     """``(n_samples, period_ns, scored_from)`` of a trial from its configuration, as
-    Experiment forms them (:func:`~ilc_ros.core.experiment.trial_samples`)."""
+    Experiment forms them (:func:`~ilc_ros.core.trial.trial_samples`)."""
     try:
         n_s, first = trial_samples(config)
         return n_s, round(1e9 / float(config["trial"]["rate"])), first

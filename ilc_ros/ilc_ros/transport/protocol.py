@@ -69,7 +69,7 @@ class Prepare(Event):
     n_samples: int = 0
     period_ns: int = 0
     feedforward_crc: int = 0  #: CRC-32 of the memory to play (messages.array_crc)
-    homing: bool = False  #: a hardware move to q_d(0), no trial of the run
+    homing: bool = False  #: a hardware move to the first pose, no trial
 
 
 @dataclass(frozen=True)
