@@ -99,53 +99,52 @@ def test_controller_killed_in_realtime_is_held_aborted_and_named(
 
 
 @pytest.mark.slow
-def test_fuzzed_topics_change_nothing_finite(tmp_path: Path,
-                                             ros_graph: dict[str, str]) -> None:
+def test_fuzzed_topics_change_nothing(tmp_path: Path, ros_graph: dict[str, str]) -> None:
+    """Malformed states and commands, each from its own process, during a 30 s lockstep
+    trial of the separate layout (where every node reads the topics from DDS): the trial is
+    the offline one, bit for bit, and the guards count what they rejected.
+
+    Lockstep, not real time: the separate layout in real time beside two busy fuzzers
+    stalled for hundreds of ms on a 2-core AMD EPYC VM (2026-12-19; issue 10 is blocked on
+    that layout) and aborted the trial on its tracking error, which says nothing about bad
+    input. The composed real-time graph under fuzz is measured by ``bench_graph.py
+    --fuzz`` (docs/benchmarks.md).
+    """
     env = dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))
-    # Malformed states and commands, each from its own process, in a 30 s trial: about
-    # 3,000 states (a JointState to five reading processes is slow to publish from
-    # Python on this loaded machine) and 9,000 commands, under half the graph's traffic.
     rates = {"states": ("6000", "600"), "commands": ("9000", "900")}
     fuzzers = {topic: subprocess.Popen(
         [sys.executable, str(FUZZER), "--topics", topic, "--count", count, "--rate", rate,
-         "--seconds", "75", "--report", str(tmp_path / f"fuzz_{topic}.json"),
-         "--tag", str(tmp_path), "--rt-priority", "20"],
+         "--seconds", "120", "--report", str(tmp_path / f"fuzz_{topic}.json"),
+         "--tag", str(tmp_path)],
         env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for topic, (count, rate) in rates.items()}
     out = tmp_path / "run"
+    args = ["--config", PAPER, "--iterations", "0", "--duration", "30", "--no-record"]
     try:
-        res = run_runner(["--mode", "realtime", "--processes", "separate", "--config", PAPER,
-                          "--iterations", "0", "--duration", "30", "--out", str(out),
-                          "--no-record", "--domain-id", ros_graph["ROS_DOMAIN_ID"],
-                          # Under this load on 2 cores a process can be descheduled for
-                          # tens of ms while the others answer (the fuzzers' bursts share
-                          # the nodes' SCHED_FIFO priority; a 100.7 ms silence was seen):
-                          # the 15 ms watchdog rightly aborts such a trial. This test is
-                          # about bad input, not stalls.
-                          "--set", "safety.watchdog_timeout=0.5"],
+        res = run_runner(["--mode", "lockstep", "--processes", "separate", *args,
+                          "--out", str(out), "--domain-id", ros_graph["ROS_DOMAIN_ID"]],
                          env=ros_graph)
         for p in fuzzers.values():
-            p.wait(timeout=90)
+            p.wait(timeout=150)
     finally:
         for p in fuzzers.values():
             if p.poll() is None:
                 p.kill()
                 p.wait()
     assert res.returncode == 0, res.stdout + res.stderr
+    off = run_runner(["--mode", "offline", *args, "--out", str(tmp_path / "off")])
+    assert off.returncode == 0, off.stderr
     reps = {t: json.loads((tmp_path / f"fuzz_{t}.json").read_text()) for t in fuzzers}
     sent = {t: r["during_trial"] for t, r in reps.items()}
     assert sum(sent.values()) >= 10_000, reps
-    for rep in reps.values():
-        assert rep["totals"] > 0 and rep["bad_totals"] == 0, rep
-    # The plant's truth (one 1 MB latched message at the trial's end) may miss both busy
-    # fuzzers as the graph shuts down (seen in CI); none may find a non-finite sample in
-    # it. The summary below is computed from that same message by the manager: all
-    # 30,000 rows present and a finite RMSE on every joint mean every value is finite.
+    for rep in reps.values():  # (/ilc/effort/total, the stamped copy, is real time's only)
+        assert rep["bad_totals"] == 0, rep
     truths = [rep["truth_finite"] for rep in reps.values()]
     assert False not in truths, reps
     trial = _trials(out)[0]
     assert trial["samples"] == 30000 and trial["status"] == "learning", trial
-    assert np.all(np.isfinite(trial["rmse"])) and np.all(np.asarray(trial["rmse"]) < 0.2)
+    # nothing changed: the plant got exactly the offline loop's commands
+    assert trial["rmse"] == _trials(tmp_path / "off")[0]["rmse"], trial
     logs = {p.stem: p.read_text() for p in (out / "logs").glob("*.log")}
     counts = re.search(r"rejected inputs in all: \{'/joint_states': (\d+)",
                        logs["pd_controller_node"])
