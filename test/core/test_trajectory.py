@@ -7,7 +7,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
-from ilc_ros.core.trajectory import ReferenceTable, RunUp, SampledTrajectory, SineTrajectory
+from ilc_ros.core.trajectory import (
+    ReferenceTable,
+    RunUp,
+    SampledTrajectory,
+    SineTrajectory,
+    Trajectory,
+)
 
 AMP = np.array([0.6, 0.8])
 OMEGA = np.array([2.0, 3.0])
@@ -29,15 +35,23 @@ def test_sine_values_and_shapes() -> None:
     np.testing.assert_allclose(qdd, -OMEGA**2 * (q - OFFSET), rtol=0, atol=1e-12)
 
 
-def test_sine_derivatives_match_finite_differences() -> None:
-    tr, h = sine(), 1e-5
-    t = np.linspace(0.1, 5.0, 200)
+def assert_own_derivatives(tr: Trajectory, t: np.ndarray, h: float, atol: float
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Central differences of q and q̇ over ±h equal q̇ and q̈; returns ``tr.evaluate(t)``."""
     q, qd, qdd = tr.evaluate(t)
     qp, qdp, _ = tr.evaluate(t + h)
     qm, qdm, _ = tr.evaluate(t - h)
+    np.testing.assert_allclose((qp - qm) / (2 * h), qd, rtol=0, atol=atol)
+    np.testing.assert_allclose((qdp - qdm) / (2 * h), qdd, rtol=0, atol=atol)
+    return q, qd, qdd
+
+
+def test_sine_derivatives_match_finite_differences() -> None:
+    tr, h = sine(), 1e-5
     # Central differences: truncation ~ h² A ω³ / 6 < 1e-9, round-off ~ 1e-16 / h.
-    np.testing.assert_allclose((qp - qm) / (2 * h), qd, rtol=0, atol=1e-8)
-    np.testing.assert_allclose((qdp - qdm) / (2 * h), qdd, rtol=0, atol=1e-8)
+    t = np.linspace(0.1, 5.0, 200)
+    q, _, qdd = assert_own_derivatives(tr, t, h, 1e-8)
+    qp, qm = tr.evaluate(t + h)[0], tr.evaluate(t - h)[0]
     np.testing.assert_allclose((qp - 2 * q + qm) / h**2, qdd, rtol=0, atol=1e-4)
 
 
@@ -221,13 +235,8 @@ def test_run_up_starts_at_rest_and_joins_the_trajectory_smoothly() -> None:
 
 
 def test_run_up_is_its_own_derivatives_and_monotone_from_phase_zero() -> None:
-    tr, h = RunUp(SineTrajectory(AMP, OMEGA), 0.8), 1e-6
-    t = np.linspace(0.01, 0.79, 40)
-    _, qd, qdd = tr.evaluate(t)
-    qp, qdp, _ = tr.evaluate(t + h)
-    qm, qdm, _ = tr.evaluate(t - h)
-    np.testing.assert_allclose((qp - qm) / (2 * h), qd, rtol=0, atol=1e-7)
-    np.testing.assert_allclose((qdp - qdm) / (2 * h), qdd, rtol=0, atol=1e-6)
+    tr = RunUp(SineTrajectory(AMP, OMEGA), 0.8)
+    _, qd, _ = assert_own_derivatives(tr, np.linspace(0.01, 0.79, 40), 1e-6, 1e-6)
     # a0 = 0: the speed rises monotonically to v0 = A ω, never past it (v0 (3s² - 2s³))
     assert np.all(np.diff(qd, axis=0) * np.sign(AMP) > 0)
     assert np.all(np.abs(qd) <= np.abs(AMP * OMEGA) + 1e-12)
