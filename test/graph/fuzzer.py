@@ -61,6 +61,9 @@ class Fuzzer(Node):
         ns = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
         if list(msg.name) == JOINTS and len(msg.position) == 4:
             self.latest_ns = max(self.latest_ns, ns)
+            # Samples flow only in a trial: a fuzzer whose event reader matched after the
+            # one 'started' (seen in CI, separate layout) starts on the samples instead.
+            self.trial_running = self.trial_running or not self.ended
 
     def on_total(self, msg: JointState) -> None:
         self.totals += 1
