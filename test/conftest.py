@@ -21,6 +21,42 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 PYTHON = sys.executable
 RUNNER = ROOT / "scripts" / "run_experiment.py"
+#: The wall-clock tests' floors (99.5 % on time, a 20 ms hold, the stand-ins' 2 mrad without a
+#: rollback) were set where the offline core ran 24,000-27,000 steps/s (docs/benchmarks.md,
+#: 2026-12-15) and hold where it ran about 1.7x slower. On a machine where it runs below
+#: this, Python cannot close a 1 kHz loop across processes in time, so those tests are
+#: skipped with the figure, not failed: a machine that ran it at 4,000 steps/s failed four
+#: of them, before any change, while every lockstep test passed.
+WALLCLOCK_MIN_STEPS = 10_000.0
+
+
+def offline_steps_per_second() -> float:
+    """The control: CPU-time rate of the offline core's paper trial (1 s at 1 kHz) here."""
+    cached = getattr(offline_steps_per_second, "value", None)
+    if cached is None:
+        from ilc_ros.core.config import load_config
+        from ilc_ros.core.experiment import Experiment
+
+        exp = Experiment(load_config(ROOT / "config" / "paper.yaml"), duration=1.0)
+        rates = []
+        for _ in range(3):
+            plant, pd, env = exp.make_plant(), exp.make_pd(), exp.make_envelope()
+            t0 = time.process_time()
+            exp.run_trial(exp.zero_memory(), 0, plant, pd, env)
+            rates.append(exp.n_samples / (time.process_time() - t0))
+        cached = offline_steps_per_second.value = max(rates)  # type: ignore[attr-defined]
+    return float(cached)
+
+
+@pytest.fixture(autouse=True)
+def _wallclock_machine(request: pytest.FixtureRequest) -> None:
+    """Skip a ``wallclock`` test on a machine too slow for its floors (see above)."""
+    if request.node.get_closest_marker("wallclock") is None:
+        return
+    rate = offline_steps_per_second()
+    if rate < WALLCLOCK_MIN_STEPS:
+        pytest.skip(f"this machine runs the offline core at {rate:,.0f} steps/s, below the "
+                    f"{WALLCLOCK_MIN_STEPS:,.0f} the wall-clock floors need")
 
 
 def processes_mentioning(text: str) -> list[tuple[int, str]]:

@@ -42,6 +42,7 @@ def _run(tmp_path: Path, ros_graph: dict[str, str], variant: str, iterations: in
     return out
 
 
+@pytest.mark.wallclock
 def test_hardware_mode_learns_on_a_standin_arm(tmp_path: Path,
                                               ros_graph: dict[str, str]) -> None:
     out = _run(tmp_path, ros_graph, "project", 4, "--duration", "10")
@@ -63,6 +64,7 @@ def test_hardware_mode_learns_on_a_standin_arm(tmp_path: Path,
         [f"trial_{k:04d}" for k in range(5)]
 
 
+@pytest.mark.wallclock
 @pytest.mark.slow  # about 3 min: six 20 s trials and their homing moves
 def test_the_unseen_standin_reaches_the_floor(tmp_path: Path,
                                                ros_graph: dict[str, str]) -> None:

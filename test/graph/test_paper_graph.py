@@ -36,6 +36,7 @@ def test_full_paper_run_in_lockstep_gives_table2(tmp_path: Path,
     assert "paper before" in res.stdout  # the Table 2 comparison is printed
 
 
+@pytest.mark.wallclock
 def test_realtime_mode_runs_and_reports_its_timing(tmp_path: Path,
                                                    ros_graph: dict[str, str]) -> None:
     # How closely real time tracks lockstep, and how many commands arrive in time, are
@@ -58,6 +59,7 @@ def test_realtime_mode_runs_and_reports_its_timing(tmp_path: Path,
     assert "on-time" in res.stdout
 
 
+@pytest.mark.wallclock
 def test_realtime_stall_skips_the_missed_samples_and_learns_on(
         tmp_path: Path, ros_graph: dict[str, str]) -> None:
     # The whole composed graph stopped for 0.15 s early in trial 1 (it starts about

@@ -53,6 +53,7 @@ def test_envelope_abort_in_lockstep_equals_offline(tmp_path: Path,
                                   np.load(mem / "trial_0001.npy"))
 
 
+@pytest.mark.wallclock
 def test_envelope_abort_in_realtime_holds_the_arm(tmp_path: Path,
                                                   ros_graph: dict[str, str]) -> None:
     out = tmp_path / "rt"
@@ -70,6 +71,7 @@ def test_envelope_abort_in_realtime_holds_the_arm(tmp_path: Path,
     assert "holding the arm (PD plus gravity): trial 0 aborted" in log
 
 
+@pytest.mark.wallclock
 @pytest.mark.slow
 @pytest.mark.parametrize("victim", sorted(SOURCE))
 def test_controller_killed_in_realtime_is_held_aborted_and_named(
