@@ -6,11 +6,14 @@ own masses, friction, payload, gearbox armature and quantised sensors, at its ow
 pose, no reset service) and the runner in hardware mode beside it, composed, in a private
 ROS domain, then prints the arm's figures: worst joint's RMSE per trial [mrad] (``r``:
 rolled back by the monitor, ``a``: aborted), the cut from trial 0 to the last, and how
-many trials were announced again. The controls are the offline emulations of the same
+many trials were announced again. With ``--identify`` trial 0 is run alone first, the
+arm is identified from its bag (``scripts/identify.py``), and the trials run with the
+identified model. The controls are the offline emulations of the same
 arms (``docs/benchmarks.md``); the machine's load is printed before and after.
 
 Usage: ``.venv/bin/python scripts/bench_standin.py [--variant project unseen]
-[--iterations 5] [--arm-rate 200] [--config config/hardware.yaml] [--set KEY=VALUE ...]``
+[--iterations 5] [--arm-rate 200] [--config config/hardware.yaml] [--set KEY=VALUE ...]
+[--identify]``
 """
 
 from __future__ import annotations
@@ -29,8 +32,9 @@ STANDIN = ROOT / "test" / "graph" / "standin_hardware.py"
 MARK = {"rolled_back": "r", "aborted": "a"}
 
 
-def run(variant: str, a: argparse.Namespace, out: Path) -> dict[str, object]:
-    """One run against the stand-in ``variant``; its figures."""
+def run(variant: str, a: argparse.Namespace, out: Path, config: str,
+        iterations: int) -> dict[str, object]:
+    """One run of ``config`` against the stand-in ``variant``; its figures."""
     from ilc_ros.runner.domain import cleanup_shm, private_domain
 
     started = time.time()
@@ -45,8 +49,8 @@ def run(variant: str, a: argparse.Namespace, out: Path) -> dict[str, object]:
         try:
             res = subprocess.run(
                 [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--mode",
-                 "hardware", "--config", a.config, "--processes", "composed", "--domain-id",
-                 str(domain), "--iterations", str(a.iterations), "--out", str(out),
+                 "hardware", "--config", config, "--processes", "composed", "--domain-id",
+                 str(domain), "--iterations", str(iterations), "--out", str(out),
                  "--no-report", *sets], env=env, capture_output=True, text=True)
         finally:
             arm.terminate()
@@ -72,13 +76,25 @@ def main() -> None:
     ap.add_argument("--config", default=str(ROOT / "config" / "hardware.yaml"))
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     ap.add_argument("--out", type=Path, default=None, help="keep the runs here")
+    ap.add_argument("--identify", action="store_true",
+                    help="identify the arm from a first trial 0, then learn with that model")
     a = ap.parse_args()
     if a.iterations < 1 or not a.arm_rate > 0:
         ap.error("--iterations must be >= 1 and --arm-rate > 0")
     base = a.out or Path(tempfile.mkdtemp(prefix="bench_standin_"))
     for variant in a.variant:
+        config = a.config
+        if a.identify:
+            from ilc_ros.identification import main as identify
+
+            first = base / f"{variant}-identify"
+            print(f"{variant:8s} trial 0 for the identification: "
+                  f"{run(variant, a, first, config, 0)['worst_mrad']} mrad", flush=True)
+            if identify([str(first)]) != 0:
+                sys.exit(f"bench_standin: identifying the {variant} arm failed")
+            config = str(first / "identified" / "config.yaml")
         load0 = os.getloadavg()[0]
-        fig = run(variant, a, base / variant)
+        fig = run(variant, a, base / variant, config, a.iterations)
         cells = " ".join(f"{w:.2f}{MARK.get(s, '')}"
                          for w, s in zip(fig["worst_mrad"], fig["status"], strict=True))
         print(f"{variant:8s} worst joint [mrad] per trial: {cells}  cut {fig['cut']}x  "

@@ -172,3 +172,14 @@ def test_inverse_dynamics_table_is_rowwise_rnea(omx: RobotModel) -> None:
     still = ReferenceTable(ref.t[:3], np.zeros((3, 4)), np.zeros((3, 4)), np.zeros((3, 4)))
     np.testing.assert_allclose(inverse_dynamics_table(omx, still),
                                np.tile(omx.gravity(np.zeros(4)), (3, 1)), atol=1e-15)
+
+
+def test_inverse_dynamics_table_adds_the_models_friction(omx: RobotModel) -> None:
+    tr = SineTrajectory([0.5, 0.4, 0.3, 0.2], [0.4, 0.6, 1.5, 1.0])
+    ref = ReferenceTable.sample(tr, 200, 10_000_000)
+    b, fc = np.array([0.1, 0.2, 0.0, 0.4]), np.array([0.05, 0.0, 0.1, 0.0])
+    rigid = inverse_dynamics_table(omx, ref)
+    np.testing.assert_array_equal(inverse_dynamics_table(omx, ref, 0 * b, 0 * fc), rigid)
+    np.testing.assert_allclose(inverse_dynamics_table(omx, ref, b, fc, 0.05),
+                               rigid + b * ref.qd + fc * np.tanh(ref.qd / 0.05),
+                               rtol=0, atol=1e-15)

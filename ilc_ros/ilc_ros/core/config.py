@@ -36,6 +36,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                             positive=True),
         "armature": Key("vec", [0.0] * 4, "reflected rotor inertia the model assumes (the ID, "
                         "the model law and the design check use it) [kg·m²]", lo=0.0),
+        "viscous": Key("vec", [0.0] * 4, "viscous friction the model assumes: fed forward "
+                       "on q̇_d, and the model law's damping [N·m·s/rad]", lo=0.0),
+        "coulomb": Key("vec", [0.0] * 4, "Coulomb friction the model assumes: fed forward as "
+                       "coulomb tanh(q̇_d / coulomb_velocity) [N·m]", lo=0.0),
+        "coulomb_velocity": Key("float", 0.02, "its smoothing velocity [rad/s]", lo=0.0,
+                                positive=True),
     },
     "trajectory": {
         "kind": Key("str", "sine", "sine (eq. 33) or csv", choices=("sine", "csv")),
@@ -107,6 +113,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "(model law: picks its Q cut-off by it) [-]", lo=0.0, hi=0.9),
     },
     "plant": {
+        "urdf": Key("str", "", "the simulated arm's URDF, which the keys below alter; empty: "
+                    "robot.urdf (a model identified from the arm keeps the arm as it was)"),
         "integrator": Key("str", "euler", "semi-implicit euler or rk4", choices=("euler", "rk4")),
         "substeps": Key("int", 4, "integration steps per control period", lo=1, hi=1000),
         "mass_scale": Key("float", 1.0, "true link masses / URDF masses [-]", lo=0.0,

@@ -25,8 +25,11 @@ __all__ = [
 VELOCITY_SOURCES = ("measured", "filtered")
 
 
-def inverse_dynamics_table(model: RobotModel, ref: ReferenceTable) -> FloatArray:
-    """Eq. 4 on a trial grid: ``tau_id[i] = rnea(q_d[i], q̇_d[i], q̈_d[i])``.
+def inverse_dynamics_table(model: RobotModel, ref: ReferenceTable,
+                           viscous: FloatArray | None = None, coulomb: FloatArray | None = None,
+                           coulomb_velocity: float = 0.02) -> FloatArray:
+    """Eq. 4 on a trial grid: ``tau_id[i] = rnea(q_d[i], q̇_d[i], q̈_d[i])``, plus the
+    friction the model assumes, ``viscous q̇_d + coulomb tanh(q̇_d / coulomb_velocity)``.
 
     Parameters
     ----------
@@ -34,6 +37,9 @@ def inverse_dynamics_table(model: RobotModel, ref: ReferenceTable) -> FloatArray
         The nominal model (what the controller believes).
     ref : ReferenceTable
         Desired trajectory on the grid, (N, n) arrays.
+    viscous : (n,) ndarray [N·m·s/rad] or None
+    coulomb : (n,) ndarray [N·m] or None
+    coulomb_velocity : float [rad/s]
 
     Returns
     -------
@@ -42,6 +48,10 @@ def inverse_dynamics_table(model: RobotModel, ref: ReferenceTable) -> FloatArray
     out = np.empty_like(ref.q)
     for i in range(ref.q.shape[0]):
         out[i] = model.rnea(ref.q[i], ref.qd[i], ref.qdd[i])
+    if viscous is not None and np.any(viscous):
+        out += np.asarray(viscous) * ref.qd
+    if coulomb is not None and np.any(coulomb):
+        out += np.asarray(coulomb) * np.tanh(ref.qd / coulomb_velocity)
     return out
 
 

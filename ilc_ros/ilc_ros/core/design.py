@@ -172,8 +172,11 @@ def design_check(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable,
     rate = float(cfg["trial"]["rate"])
     T, delay, u = 1.0 / rate, float(dz["delay"]), float(dz["mass_uncertainty"])  # noqa: N806
     kp, kd = np.asarray(c["kp"], float), np.asarray(c["kd"], float)
+    # the model's own viscous friction (robot.viscous) is there at every corner
+    modelled = np.asarray(cfg["robot"]["viscous"], float)
     fric = np.asarray(dz["friction"], float)
-    fric_lo = np.minimum(np.asarray(dz["friction_min"], float), fric)
+    fric_lo = np.minimum(np.asarray(dz["friction_min"], float), fric) + modelled
+    fric = fric + modelled
     alpha = math.exp(-2 * math.pi * c["velocity_cutoff"] * T)
     lin = linearise(model, _poses(ref))
     jd = np.einsum("tii->ti", lin.mass)
@@ -224,7 +227,9 @@ def design_check(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable,
     rep.lines.append(
         f"design check: PD at {rate:g} Hz ({c['velocity']} velocity), delay "
         f"{delay * 1e3:g} ms, inertia x/÷ {1 + u:g}, unmodelled viscous friction "
-        f"{fric_lo.min():g}..{fric.max():g} N·m·s/rad")
+        f"{(fric_lo - modelled).min():g}..{(fric - modelled).max():g} N·m·s/rad"
+        + (f" over the model's {'/'.join(f'{b:g}' for b in modelled)}" if modelled.any()
+           else ""))
     arm = np.asarray(cfg["robot"]["armature"], float)
     for jn, name in enumerate(model.joints):
         rep.lines.append(
@@ -329,7 +334,8 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
                    c["velocity"], c["velocity_cutoff"], qfilter, lc["gamma"],
                    0.5 + float(cfg["design"]["delay"]) * rate,
                    np.asarray(lc["feedforward_limit"]),
-                   np.asarray(cfg["design"]["friction_min"]))
+                   np.asarray(cfg["design"]["friction_min"])
+                   + np.asarray(cfg["robot"]["viscous"]))
     # Linearise now, at start-up, not after trial 0: an update that takes seconds between
     # trials delays the next homing move (measured on the loaded machine: it then began
     # late and was judged failed at once, with the arm still moving from the trial).

@@ -35,6 +35,7 @@ from ilc_ros.core.trial import trial_samples
 
 __all__ = [
     "Experiment", "TrialData", "build_model", "build_trajectory", "build_plant", "build_pd",
+    "id_table",
     "build_law", "build_monitor",
 ]
 
@@ -86,9 +87,23 @@ def build_trajectory(cfg: dict[str, Any]) -> Trajectory:
     return RunUp(traj, run_up) if run_up > 0 else traj
 
 
+def id_table(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable) -> FloatArray:
+    """Eq. 4 on ``ref``'s grid with the friction ``robot.*`` assumes, (N, n) [N·m]."""
+    r = cfg["robot"]
+    return inverse_dynamics_table(model, ref, np.asarray(r["viscous"]),
+                                  np.asarray(r["coulomb"]), r["coulomb_velocity"])
+
+
 def build_plant(cfg: dict[str, Any], nominal: RobotModel, period: float) -> Plant:
-    """The simulated arm of ``cfg['plant']``, built on a copy of ``nominal``."""
+    """The simulated arm of ``cfg['plant']``, built on a copy of ``nominal`` (or of
+    ``plant.urdf``'s model when that is set)."""
     p = cfg["plant"]
+    if p["urdf"]:
+        try:
+            path = resolve_package_uri(p["urdf"], Path(cfg["config_dir"]))
+            nominal = RobotModel.from_urdf(path, cfg["robot"]["joints"], cfg["robot"]["gravity"])
+        except IlcModelError as exc:
+            raise IlcConfigError("plant.urdf", p["urdf"], str(exc)) from exc
     true = nominal.scaled(p["mass_scale"], p["inertia_scale"])
     try:
         true = true.with_payload(p["payload_mass"], p["payload_frame"], p["payload_com"])
@@ -246,7 +261,7 @@ class Experiment:
         # whether a configuration is valid must not depend on the trial length
         check_reference(cfg, self.joints, self.model.lower, self.model.upper,
                         self.trajectory, self.ref.q, self.rate)
-        self.tau_id = inverse_dynamics_table(self.model, self.ref)
+        self.tau_id = id_table(cfg, self.model, self.ref)
 
     # -- factories shared with the nodes ----------------------------------------------------
     def make_envelope(self) -> Envelope:

@@ -15,8 +15,7 @@ from sensor_msgs.msg import JointState
 
 from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
-from ilc_ros.core.controllers import inverse_dynamics_table
-from ilc_ros.core.experiment import build_model
+from ilc_ros.core.experiment import build_model, id_table
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
@@ -52,7 +51,7 @@ class IdControllerNode(FeedforwardFollower):
                    ((ref.q, tr.ref.q), (ref.qd, tr.ref.qd), (ref.qdd, tr.ref.qdd))):
                 self.table = table
                 return True
-        self.table = inverse_dynamics_table(self.model, tr.ref)
+        self.table = id_table(self.cfg, self.model, tr.ref)
         self.tables = [*self.tables[-1:], (tr.ref, self.table)]
         return True
 

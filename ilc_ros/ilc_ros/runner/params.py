@@ -31,7 +31,8 @@ def write_params(cfg: dict[str, Any], path: Path, mode: str, out_dir: Path,
                 value = float(value)
             elif spec.kind in ("vec", "vec3"):
                 value = [float(x) for x in value]
-            elif sec == "robot" and key == "urdf" and not value.startswith("package://"):
+            elif sec in ("robot", "plant") and key == "urdf" and value and \
+                    not value.startswith("package://"):
                 value = str((base / value).resolve())
             elif sec == "trajectory" and key == "file" and value:
                 value = str((base / value).resolve())

@@ -77,6 +77,7 @@ TOOLS: tuple[tuple[str, str], ...] = (
     ("ilc_run_experiment", "ilc_ros.runner.cli:main"),
     ("ilc_report", "ilc_ros.report:main"),
     ("ilc_sweep", "ilc_ros.sweep.cli:main"),
+    ("ilc_identify", "ilc_ros.identification:main"),
 )
 
 

@@ -20,6 +20,7 @@ from typing import Any
 
 import yaml
 
+from ilc_ros.core.config_doc import config_to_yaml
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.sweep.space import value_text
 
@@ -134,28 +135,6 @@ class ResultsStore:
     def point_of(self, row: dict[str, str]) -> dict[str, Any]:
         """The swept keys' values of a row."""
         return {k: json.loads(row[k]) for k in self.keys}
-
-
-def config_to_yaml(cfg: dict[str, Any]) -> dict[str, Any]:
-    """A resolved configuration as a YAML document the loader reads back as it is.
-
-    Relative file paths are made absolute (the document may live anywhere); ``seed``
-    becomes the top-level integer the YAML files use.
-    """
-    base = Path(cfg["config_dir"])
-    doc: dict[str, Any] = {"name": cfg["name"], "description": cfg.get("description", "")}
-    for sec, body in cfg.items():
-        if sec in ("name", "description", "config_dir") or not isinstance(body, dict):
-            continue
-        doc[sec] = dict(body)
-    doc["seed"] = doc.pop("seed")["value"]
-    urdf = doc["robot"]["urdf"]
-    if not urdf.startswith("package://") and not Path(urdf).is_absolute():
-        doc["robot"]["urdf"] = str((base / urdf).resolve())
-    tfile = doc["trajectory"]["file"]
-    if tfile and not Path(tfile).is_absolute():
-        doc["trajectory"]["file"] = str((base / tfile).resolve())
-    return doc
 
 
 def write_best(path: Path, cfg: dict[str, Any], comment: str) -> None:
