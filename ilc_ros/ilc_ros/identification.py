@@ -41,6 +41,7 @@ from ilc_ros.core.identify import PARAMETER_NAMES, Identification, identify
 from ilc_ros.core.model import resolve_package_uri
 from ilc_ros.core.urdf_inertia import body_parts, write_urdf
 from ilc_ros.recording import BagError, list_trial_bags, read_trial_bag, trial_index_of
+from ilc_ros.recording.bag import OpenBag
 from ilc_ros.summary import atomic_write_bytes
 
 __all__ = ["main", "trial_data", "offline_data", "write_outputs", "table"]
@@ -62,13 +63,22 @@ def trial_data(run_dir: Path, trial: int) -> tuple[dict[str, Any], np.ndarray, n
     rec = read_trial_bag(bags[trial], topics={tp.JOINT_STATES, tp.EFFORT_TOTAL, tp.EFFORT_ID,
                                              tp.EFFORT_FB, tp.EFFORT_ILC})
     cfg = validate_config(rec.config, Path(rec.config.get("config_dir", ".")))
-    if rec.tau_total is not None:
-        tau = rec.tau_total
-    else:  # older bags: the mixer's sum, saturated as the mixer does
+    q, tau = rec.q_meas, rec.tau_total
+    if tau is None:  # older bags: the mixer's sum, saturated as the mixer does
         lim = np.asarray(cfg["robot"]["effort_limit"])
         tau = np.clip(rec.tau_id + rec.tau_fb + rec.tau_ilc, -lim, lim)
+    if np.isnan(q[:, 0]).mean() > 0.5:
+        # a real arm's own stamps, off the grid: everything interpolated onto it
+        parts = (tp.EFFORT_ID, tp.EFFORT_FB, tp.EFFORT_ILC)
+        bag = OpenBag(bags[trial], {tp.JOINT_STATES, tp.EFFORT_TOTAL, *parts})
+        q = bag.resampled(tp.JOINT_STATES)
+        if rec.message_counts.get(tp.EFFORT_TOTAL, 0):
+            tau = bag.resampled(tp.EFFORT_TOTAL, "effort")
+        else:
+            lim = np.asarray(cfg["robot"]["effort_limit"])
+            tau = np.clip(sum(bag.resampled(t, "effort") for t in parts), -lim, lim)
     order = [rec.joints.index(j) for j in cfg["robot"]["joints"]]
-    return cfg, rec.q_meas[:, order], tau[:, order], 1e9 / rec.period_ns
+    return cfg, q[:, order], tau[:, order], 1e9 / rec.period_ns
 
 
 def offline_data(cfg: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float]:

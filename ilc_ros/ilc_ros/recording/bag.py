@@ -302,14 +302,14 @@ class OpenBag:
                 return st.position, topic
         return np.full((self.n_samples, self.n), np.nan), tp.JOINT_STATES
 
-    def resampled(self, topic: str) -> FloatArray:
-        """Positions of a JointState topic stamped off the grid (a real arm's clock),
+    def resampled(self, topic: str, field: str = "position") -> FloatArray:
+        """``field`` of a JointState topic stamped off the grid (a real arm's clock),
         interpolated onto it as the trajectory trials score them
         (:func:`ilc_ros.core.reference_ilc.resample`)."""
         rows: dict[int, np.ndarray] = {}
         for _, msg in self.msgs(topic):
             try:
-                pos = self.grid.jmap.take(list(msg.name), msg.position, "position")
+                pos = self.grid.jmap.take(list(msg.name), getattr(msg, field), field)
             except IlcError:
                 continue
             rows.setdefault(stamp_ns(msg.header.stamp), np.asarray(pos, dtype=np.float64))
