@@ -7,6 +7,7 @@ no process it started is left and removes the Fast DDS files in /dev/shm it leak
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -30,22 +31,20 @@ RUNNER = ROOT / "scripts" / "run_experiment.py"
 WALLCLOCK_MIN_STEPS = 10_000.0
 
 
+@functools.cache
 def offline_steps_per_second() -> float:
     """The control: CPU-time rate of the offline core's paper trial (1 s at 1 kHz) here."""
-    cached = getattr(offline_steps_per_second, "value", None)
-    if cached is None:
-        from ilc_ros.core.config import load_config
-        from ilc_ros.core.experiment import Experiment
+    from ilc_ros.core.config import load_config
+    from ilc_ros.core.experiment import Experiment
 
-        exp = Experiment(load_config(ROOT / "config" / "paper.yaml"), duration=1.0)
-        rates = []
-        for _ in range(3):
-            plant, pd, env = exp.make_plant(), exp.make_pd(), exp.make_envelope()
-            t0 = time.process_time()
-            exp.run_trial(exp.zero_memory(), 0, plant, pd, env)
-            rates.append(exp.n_samples / (time.process_time() - t0))
-        cached = offline_steps_per_second.value = max(rates)  # type: ignore[attr-defined]
-    return float(cached)
+    exp = Experiment(load_config(ROOT / "config" / "paper.yaml"), duration=1.0)
+    rates = []
+    for _ in range(3):
+        plant, pd, env = exp.make_plant(), exp.make_pd(), exp.make_envelope()
+        t0 = time.process_time()
+        exp.run_trial(exp.zero_memory(), 0, plant, pd, env)
+        rates.append(exp.n_samples / (time.process_time() - t0))
+    return max(rates)
 
 
 @pytest.fixture(autouse=True)

@@ -39,7 +39,7 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.core.experiment import Experiment, build_model
 from ilc_ros.core.identify import PARAMETER_NAMES, Identification, identify
 from ilc_ros.core.model import resolve_package_uri
-from ilc_ros.core.urdf_inertia import body_parts, write_urdf
+from ilc_ros.core.urdf_inertia import BodyParts, body_parts, write_urdf
 from ilc_ros.recording import BagError, list_trial_bags, read_trial_bag, trial_index_of
 from ilc_ros.recording.bag import OpenBag
 from ilc_ros.summary import atomic_write_bytes
@@ -141,15 +141,16 @@ def urdf_of(cfg: dict[str, Any]) -> Path:
 
 
 def write_outputs(out: Path, cfg: dict[str, Any], ident: Identification,
-                  payload_link: str | None, coulomb_velocity: float) -> Path:
+                  parts: list[BodyParts], payload_link: str | None,
+                  coulomb_velocity: float) -> Path:
     """Write the four files of the module's docstring; returns the new ``config.yaml``.
 
     The configuration written is ``cfg`` as resolved (every key), with the refined model.
     """
     out.mkdir(parents=True, exist_ok=True)
     src = urdf_of(cfg)
-    write_urdf(src, out / "identified.urdf", body_parts(src, cfg["robot"]["joints"]),
-               ident.mass_scale, ident.inertia_scale, ident.payload, payload_link)
+    write_urdf(src, out / "identified.urdf", parts, ident.mass_scale, ident.inertia_scale,
+               ident.payload, payload_link)
     doc = config_to_yaml(cfg)
     doc["robot"].update(urdf="identified.urdf", armature=[float(x) for x in ident.armature],
                         viscous=[float(x) for x in ident.viscous],
@@ -228,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                          payload_frame=link,
                          parts={p.joint: (p.point, p.rotational) for p in parts})
         out = args.out or args.run_dir / "identified"
-        config = write_outputs(out, cfg, ident, link, vc)
+        config = write_outputs(out, cfg, ident, parts, link, vc)
     except (IlcError, BagError, OSError) as exc:
         print(f"ilc_identify: {exc}", file=sys.stderr)
         return 1

@@ -32,8 +32,9 @@ from scipy.optimize import lsq_linear
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
-from ilc_ros.core.filters import QFilter
+from ilc_ros.core.filters import QFilter, fill_gaps
 from ilc_ros.core.model import RobotModel
+from ilc_ros.core.urdf_inertia import split_inertia
 
 __all__ = ["Identification", "identify", "regressor", "basis", "consistent",
            "PARAMETER_NAMES"]
@@ -161,10 +162,9 @@ def _prepare(q: FloatArray, tau: FloatArray, rate: float, cutoff_hz: float,
         raise IlcValueError(f"only {int(good.sum())} samples with a position and an effort; "
                             f"need more than {2 * edge + 20} for a {trim} s trim at {rate} Hz")
     idx = np.arange(q.shape[0])
-    qf, tf = np.array(q, dtype=float), np.array(tau, dtype=float)
-    for j in range(q.shape[1]):  # gaps: interpolated for the filter, never fitted
-        qf[~good, j] = np.interp(idx[~good], idx[good], qf[good, j])
-        tf[~good, j] = np.interp(idx[~good], idx[good], tf[good, j])
+    n = q.shape[1]
+    filled = fill_gaps(np.hstack([q, tau]))[0]  # gaps: interpolated for the filter, never fitted
+    qf, tf = filled[:, :n], filled[:, n:]
     # A zero-order hold applies tau[i] over [t_i, t_i+1): the central-difference
     # acceleration at t_i averages tau[i-1] and tau[i].
     tf[1:] = 0.5 * (tf[1:] + tf[:-1])
@@ -221,8 +221,7 @@ def basis(model: RobotModel, payload_frame: str | None,
         whole = body.toDynamicParameters()
         name = model.model.names[i + 1]
         if parts is None:
-            point = pin.Inertia(body.mass, body.lever, np.zeros((3, 3))).toDynamicParameters()
-            rot = whole - point
+            point, rot = split_inertia(body)
         elif name not in parts:
             raise IlcValueError(f"no links given for the body of {name!r}")
         else:

@@ -21,7 +21,7 @@ import pinocchio as pin
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcModelError
 
-__all__ = ["BodyParts", "body_parts", "link_inertia", "write_urdf"]
+__all__ = ["BodyParts", "body_parts", "link_inertia", "split_inertia", "write_urdf"]
 
 
 @dataclass(frozen=True)
@@ -79,7 +79,8 @@ def link_inertia(link: ET.Element) -> pin.Inertia:
     return _origin(inertial).act(pin.Inertia(mass, np.zeros(3), tensor))
 
 
-def _split(inertia: pin.Inertia) -> tuple[FloatArray, FloatArray]:
+def split_inertia(inertia: pin.Inertia) -> tuple[FloatArray, FloatArray]:
+    """Dynamic parameters (10,) of the point mass at the centre of mass, and of the rest."""
     point = pin.Inertia(inertia.mass, inertia.lever, np.zeros((3, 3))).toDynamicParameters()
     return point, inertia.toDynamicParameters() - point
 
@@ -123,7 +124,7 @@ def body_parts(source: Path, joints: Sequence[str]) -> list[BodyParts]:
                               placement * _origin(j)))
         point, rot = np.zeros(10), np.zeros(10)
         for link, placement in found:
-            p, r = _split(placement.act(link_inertia(links[link])))
+            p, r = split_inertia(placement.act(link_inertia(links[link])))
             point, rot = point + p, rot + r
         parts.append(BodyParts(name, tuple(k for k, _ in found),
                                tuple(p for _, p in found), point, rot))
@@ -172,7 +173,7 @@ def write_urdf(source: Path, destination: Path, parts: Sequence[BodyParts],
         for name in body.links:
             inertia = link_inertia(links[name])
             if inertia.mass > 0:
-                p, r = _split(inertia)
+                p, r = split_inertia(inertia)
                 _set_inertial(links[name], pin.Inertia.FromDynamicParameters(
                     mass_scale[b] * p + inertia_scale[b] * r))
     if payload > 0:
