@@ -198,7 +198,7 @@ def test_the_last_trial_closes_the_run(make: Callable[..., Made]) -> None:
     seq.on_event(evt.PlantDone(seq.k, status="done"))
     out = seq.on_update(np.zeros_like(seq.book.memory))
     assert [type(e) for e in sent(out)] == [evt.Shutdown] and seq.state is State.CLOSING
-    assert store.writes == [{"finished": True}] and 1 not in store.memories
+    assert store.writes == [{"finished": True, "incidents": []}] and 1 not in store.memories
     assert seq.tick() == []
     clock.t += 0.6
     assert seq.tick() == [act.Finish(0)] and seq.state is State.DONE

@@ -9,7 +9,8 @@ from ilc_ros.runner.options import default_layout, parse_args
 def test_a_run_that_names_no_layout_leaves_it_to_the_mode() -> None:
     assert parse_args(["--config", "x.yaml"]).processes is None
     assert default_layout("realtime") == "composed"  # the only one that holds 1 kHz here
-    for mode in ("lockstep", "hardware", "offline"):
+    assert default_layout("hardware") == "composed"  # feedback closed in time, one process
+    for mode in ("lockstep", "offline"):
         assert default_layout(mode) == "separate"
 
 

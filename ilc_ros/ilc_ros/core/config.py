@@ -155,6 +155,25 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                   "[rad]", lo=0.0, positive=True),
         "limit_margin": Key("float", 0.01, "abort the trial this close to a joint limit "
                             "[rad]", lo=0.0),
+        "max_latency": Key("float", 0.0, "hardware: state-to-command latency the loop may "
+                           "keep (median over 0.5 s) before the brake takes over; 0 derives "
+                           "it from the design check: 0.8 of what the PD and hold loops "
+                           "tolerate beyond design.delay and one controller cycle [s]",
+                           lo=0.0),
+        "stall": Key("float", 0.1, "hardware: one sample this late, or a gap this long "
+                     "between samples, brakes the arm and stops the run [s]", lo=0.0,
+                     positive=True),
+        "brake_delay": Key("float", 0.1, "hardware: the brake (gravity at the measured pose "
+                           "plus a soft PD) must stay stable with this much loop delay; its "
+                           "gains are the hold's scaled down until it does [s]", lo=0.0,
+                           positive=True),
+        "brake_ramp": Key("float", 0.2, "hardware: the brake ramps in from the last command "
+                          "over this long [s]", lo=0.0),
+        "engage_ramp": Key("float", 0.25, "hardware: the first commands ramp in from zero "
+                           "over this long [s]", lo=0.0),
+        "calibration": Key("float", 3.0, "hardware: before the arm moves, a real-time trial "
+                           "this long on a simulated arm measures the host's latency; 0 skips "
+                           "it [s]", lo=0.0),
     },
     "graph": {
         "step_timeout": Key("float", 10.0, "lockstep: plant waits this long for a command [s]",

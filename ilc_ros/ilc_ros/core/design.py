@@ -40,7 +40,8 @@ from ilc_ros.core.model_law import ModelLaw, linearise, pre_cutoff
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import trial_samples
 
-__all__ = ["DesignReport", "design_check", "loop_matrices", "model_law"]
+__all__ = ["DesignReport", "LatencyBudget", "design_check", "latency_budget", "loop_matrices",
+           "model_law"]
 
 _W = np.pi * np.logspace(-3.5, 0, 200)  # rad/sample, up to Nyquist
 
@@ -341,3 +342,120 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
     # late and was judged failed at once, with the arm still moving from the trial).
     law.prepared(max(2, trial_samples(cfg)[0]))
     return law
+
+
+@dataclass(frozen=True)
+class LatencyBudget:
+    """How much delay the loops closed through the host tolerate, and the brake's gains.
+
+    Attributes
+    ----------
+    tolerance : (n,) ndarray [s]
+        Largest loop delay (sample to actuation, beyond the zero-order hold) at which the
+        PD and the hold loops stay stable at every corner of the stated uncertainty.
+    bound : float [s]
+        The graph's state-to-command latency budget: ``safety.max_latency``, or 0.8 of
+        ``tolerance`` less ``design.delay`` and one controller cycle (the stack's
+        read-update-write: an answer to state k acts from cycle k+1 on).
+    brake_kp : (n,) ndarray [N·m/rad]
+    brake_kd : (n,) ndarray [N·m·s/rad]
+        The brake's PD: the hold's, ``kp`` scaled by ``s**2`` and ``kd`` by ``s`` (the same
+        damping ratio, ``s`` times the bandwidth), with the largest ``s`` that stays stable
+        with ``safety.brake_delay`` of delay around gravity fed back at the measured pose.
+    brake_scale : float
+        That ``s``.
+    lines : list of str
+        What the runner prints.
+    """
+
+    tolerance: FloatArray
+    bound: float
+    brake_kp: FloatArray
+    brake_kd: FloatArray
+    brake_scale: float
+    lines: list[str]
+
+
+_BRAKE_SCALES = (1.0, 0.71, 0.5, 0.35, 0.25, 0.18, 0.125)
+
+
+def latency_budget(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable
+                   ) -> LatencyBudget:
+    """The delay the PD and hold loops of ``cfg`` tolerate along ``ref``, and the brake.
+
+    Each joint is the decoupled loop of :func:`design_check` (inertia and gravity stiffness
+    at the worst corner of ``design.mass_uncertainty``, the least friction stated), and the
+    tolerance is found by bisection on its spectral radius.
+    """
+    c, s, dz = cfg["controller"], cfg["safety"], cfg["design"]
+    rate = float(cfg["trial"]["rate"])
+    T, u = 1.0 / rate, float(dz["mass_uncertainty"])  # noqa: N806
+    velocity = c["velocity"]
+    alpha = math.exp(-2 * math.pi * c["velocity_cutoff"] * T)
+    fric = np.minimum(np.asarray(dz["friction_min"], float), np.asarray(dz["friction"], float)) \
+        + np.asarray(cfg["robot"]["viscous"], float)
+    lin = linearise(model, _poses(ref, 6))
+    jd, kdiag = np.einsum("tii->ti", lin.mass), np.einsum("tii->ti", lin.stiffness)
+    corners = [(sc, p) for p in range(jd.shape[0]) for sc in (1.0 + u, 1.0 / (1.0 + u))]
+
+    def stable(jn: int, kp: float, kd: float, delay: float, k_of: Callable[[int, float],
+               list[float]]) -> bool:
+        for sc, p in corners:
+            for k in k_of(p, sc):
+                a = loop_matrices(jd[p, jn] * sc, fric[jn], k, kp, kd, T, delay, velocity,
+                                  alpha)[0]
+                if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
+                    return False
+        return True
+
+    n = model.n
+    gains = [(np.asarray(c["kp"], float), np.asarray(c["kd"], float)),
+             (np.asarray(s["hold_kp"], float), np.asarray(s["hold_kd"], float))]
+    tol = np.zeros(n)
+    for jn in range(n):
+        def physical(p: int, sc: float, jn: int = jn) -> list[float]:
+            return [float(kdiag[p, jn] * sc)]
+        worst = 0.1  # s: a search ceiling far above any PD through a graph
+        for kp, kd in gains:
+            if not stable(jn, kp[jn], kd[jn], 0.0, physical):
+                worst = 0.0
+                break
+            lo, hi = 0.0, worst
+            if stable(jn, kp[jn], kd[jn], hi, physical):
+                continue
+            for _ in range(12):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if stable(jn, kp[jn], kd[jn], mid, physical) else (lo, mid)
+            worst = lo
+        tol[jn] = worst
+    known = float(dz["delay"]) + T
+    # 0.8: the tolerance is the worst corner's already; a fifth more for what the decoupled
+    # model leaves out (the coupling between joints, the arm's own transport).
+    derived = 0.8 * max(0.0, float(tol.min()) - known)
+    bound = float(s["max_latency"]) if s["max_latency"] > 0 else derived
+    # The brake feeds gravity back at the measured pose: what is left is the model's error
+    # in it, either sign, u times the stiffness at most.
+    hkp, hkd = gains[1]
+    brake_delay = float(s["brake_delay"])
+    scale = _BRAKE_SCALES[-1]
+    def residual(jn: int) -> Callable[[int, float], list[float]]:
+        return lambda p, sc: [u * abs(kdiag[p, jn]), -u * abs(kdiag[p, jn])]
+
+    for cand in _BRAKE_SCALES:
+        if all(stable(jn, hkp[jn] * cand**2, hkd[jn] * cand, d, residual(jn))
+               for jn in range(n) for d in (0.0, brake_delay)):
+            scale = cand
+            break
+    lines = [f"loop delay: the PD and hold loops at {rate:g} Hz stay stable up to "
+             + "/".join(f"{1e3 * t:.1f}" for t in tol) + " ms; less design.delay "
+             f"{1e3 * float(dz['delay']):g} ms and one {1e3 * T:g} ms controller cycle, the "
+             f"graph may take {1e3 * bound:.2f} ms from a state to its command"
+             + (" (safety.max_latency)" if s["max_latency"] > 0 else " (0.8 of the rest)")
+             + f"; the brake: gravity plus {scale:g}x the hold's bandwidth (kp "
+             + "/".join(f"{x:.3g}" for x in hkp * scale**2) + ", kd "
+             + "/".join(f"{x:.3g}" for x in hkd * scale)
+             + f"), stable with {1e3 * brake_delay:g} ms of delay"]
+    if bound <= 0.0:
+        lines.append("  warning: no latency is left for the graph: lower controller.kp/kd or "
+                     "raise trial.rate")
+    return LatencyBudget(tol, bound, hkp * scale**2, hkd * scale, scale, lines)

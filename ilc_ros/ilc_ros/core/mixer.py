@@ -13,23 +13,46 @@ at the position ``q_hold`` where the hold began, never zero torque under gravity
 command (``bias = tau_last - gravity(q_hold)``): PD plus gravity alone would let the arm
 sag back by the static error the homing feedforward removed.
 
+On hardware the mixer also guards the loop itself (:class:`Guard`): a
+:class:`~ilc_ros.core.safety.LoopMonitor` times every sample and command, and a position
+at or beyond a joint limit is a fault. Either *brakes* the arm for the rest of the run:
+the hold's PD through the graph is itself a loop closed through the host, so the brake
+replaces it with one whose stability does not need the host's timing::
+
+    tau = gravity(q) + bias + s² Kp (q_brake - q) - s Kd v      (ramped in from the last)
+
+gravity fed back at the measured pose (it needs no bandwidth), ``bias`` the static error
+the last settled homing measured, and the hold's gains scaled by the ``s`` that keeps it
+stable with ``safety.brake_delay`` of delay (:func:`ilc_ros.core.design.latency_budget`).
+The trip is reported (:class:`Trip`) and the manager stops the run. No command is sent
+before an admitted sample and the manager's first phase (the graph is up: a process still
+starting answers late), the first commands ramp in from zero, and an arm found at a limit
+before the first command is never commanded. :meth:`Mixer.final` is the command
+left for the arm to hold when the graph exits (a forwarding controller keeps it forever).
+
 Every method takes the time as an argument and returns the actions it decided, in
-order (:class:`Command`, :class:`Fault`, :class:`Note`); the node carries them out.
+order (:class:`Command`, :class:`Fault`, :class:`Trip`, :class:`Note`); the node carries
+them out.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.safety import Watchdog
+from ilc_ros.core.model import RobotModel
+from ilc_ros.core.safety import LoopMonitor, Watchdog
+from ilc_ros.core.trajectory import ReferenceTable
 
-__all__ = ["Command", "Fault", "Note", "Action", "Mixer", "SOURCES"]
+__all__ = ["Command", "Fault", "Trip", "Note", "Action", "Guard", "Mixer", "SOURCES",
+           "hardware_guard"]
 
 #: The contributions, in the order of their index k.
 SOURCES = ("inverse_dynamics", "feedback", "learning")
@@ -60,7 +83,51 @@ class Note:
     text: str
 
 
-Action = Command | Fault | Note
+@dataclass(frozen=True)
+class Trip:
+    """``brake``: the arm is braked for the rest of the run; else the loop stalled once in
+    a trial, which is aborted (held). ``cause`` says why, in one line."""
+
+    cause: str
+    brake: bool = True
+
+    @property
+    def reason(self) -> str:
+        """The ``fault`` event's reason: ``brake: ...`` stops the run, ``stall: ...`` aborts."""
+        return f"{'brake' if self.brake else 'stall'}: {self.cause}"
+
+
+Action = Command | Fault | Trip | Note
+
+
+@dataclass(frozen=True)
+class Guard:
+    """What the mixer guards on hardware (see the module's notes).
+
+    Parameters
+    ----------
+    monitor : LoopMonitor
+        Times every sample and command.
+    lower, upper : (n,) ndarray [rad]
+        Joint limits: a position at or beyond one brakes the arm.
+    brake_kp : (n,) ndarray [N·m/rad]
+    brake_kd : (n,) ndarray [N·m·s/rad]
+        The brake's soft PD.
+    brake_ramp, engage_ramp : float [s]
+        The brake ramps in from the last command over ``brake_ramp``; the first commands
+        from zero over ``engage_ramp``.
+    joints : sequence of str
+        Names for the messages.
+    """
+
+    monitor: LoopMonitor
+    lower: FloatArray
+    upper: FloatArray
+    brake_kp: FloatArray
+    brake_kd: FloatArray
+    brake_ramp: float
+    engage_ramp: float
+    joints: Sequence[str]
 
 
 class Mixer:
@@ -82,11 +149,14 @@ class Mixer:
         not the last command left in force).
     names : sequence of str
         The contributors' names in the log (the node passes its topics).
+    guard : Guard, optional
+        Hardware: the loop's timing and the joint limits (the brake); None elsewhere.
     """
 
     def __init__(self, limit: FloatArray, hold_kp: FloatArray, hold_kd: FloatArray,
                  gravity: Callable[[FloatArray], FloatArray], timeout: float,
-                 hold_off_trial: bool = False, names: Sequence[str] = SOURCES) -> None:
+                 hold_off_trial: bool = False, names: Sequence[str] = SOURCES,
+                 guard: Guard | None = None) -> None:
         self.limit = np.asarray(limit, dtype=np.float64)
         self.n = self.limit.shape[0]
         self.hold_kp = np.asarray(hold_kp, dtype=np.float64)
@@ -106,16 +176,30 @@ class Mixer:
         self.state: tuple[int, FloatArray, FloatArray] | None = None
         self.window = (0, 0)  #: [start, end) stamps of the running trial [ns]
         self.prepared_start: int | None = None
+        self.guard = guard
+        self.braking: str | None = None  #: why the arm is braked (for the rest of the run)
+        self.brake_q = np.zeros(self.n)
+        self.brake_from = np.zeros(self.n)
+        self.brake_at = 0.0
+        self.static_bias = np.zeros(self.n)  # the last settled homing's static error [N·m]
+        self.engaged_at: float | None = None  # wall time of the first command [s]
+        self.armed = guard is None  # hardware: commands only once the manager runs phases
+        self.homing = False  # the phase prepared is a homing move
+        self.wall = 0.0  # the latest wall time an input came with [s]
 
     # -- the trial's events ------------------------------------------------------------
-    def prepare(self, start_ns: int) -> None:
-        """A new phase starting at ``start_ns`` [ns] is announced (a repeat changes nothing).
+    def prepare(self, start_ns: int, homing: bool = False) -> None:
+        """A new phase starting at ``start_ns`` [ns] is announced (a repeat changes nothing);
+        ``homing``: a homing move (whose settling the manager checks).
 
         Contributions for it may already be here (events and efforts are not ordered
         across topics): those are kept, the old phase's dropped.
         """
         if start_ns == self.prepared_start:
             return  # or a sample could be answered twice
+        if not self.armed and self.guard is not None:
+            self.guard.monitor.last_stamp = None  # gaps count from here
+        self.armed, self.homing = True, homing
         self.prepared_start = start_ns
         self.buf = {t: v for t, v in self.buf.items() if t >= start_ns}
         self.last_ns = -1
@@ -133,15 +217,28 @@ class Mixer:
         """The arm settled at q_d(0) under the homing law: hold that command until the
         trial starts."""
         self.keep_last = True
+        if self.state is not None:
+            self.static_bias = self.last_tau - self.gravity(self.state[1])
 
     def abort(self, why: str) -> list[Action]:
-        """The trial is aborted: hold the arm (once)."""
-        return self._begin_hold(why) if self.holding is None else []
+        """The trial is aborted: hold the arm (once; a braked arm stays braked)."""
+        return self._begin_hold(why) if self.holding is None and self.braking is None else []
 
     # -- samples and contributions -----------------------------------------------------
-    def sample(self, ns: int, q: FloatArray, v: FloatArray, now: float) -> list[Action]:
-        """An admitted ``/joint_states`` sample (real time and hardware only) at ``now`` [s]."""
+    def sample(self, ns: int, q: FloatArray, v: FloatArray, now: float,
+               wall: float | None = None) -> list[Action]:
+        """An admitted ``/joint_states`` sample (real time and hardware only) at ``now`` [s]
+        (the monotonic clock; ``wall`` [s]: the wall clock the stamps are compared with)."""
         self.state = (ns, q, v)
+        if self.guard is not None:
+            self.wall = time_of(wall, now)
+            if self.braking is not None:
+                return self._emit(ns, self.brake_effort()) if ns > self.last_ns else []
+            late = self.guard.monitor.state(ns, self.wall)  # (the offset learns from all)
+            if (cause := self._limits(q)) is not None:
+                return self._trip(cause)
+            if late is not None and self.armed:
+                return self._timing(late, ns)
         in_trial = self.window[0] <= ns < self.window[1]
         if in_trial != self.in_window and self.holding is None:
             # The window opens or closes: the next idle hold begins where the arm is then.
@@ -161,9 +258,14 @@ class Mixer:
                                for k in range(len(SOURCES))])
         return self.check(now)
 
-    def contribution(self, k: int, ns: int, tau: FloatArray, now: float) -> list[Action]:
+    def contribution(self, k: int, ns: int, tau: FloatArray, now: float,
+                     wall: float | None = None) -> list[Action]:
         """Contributor ``k``'s answer ``tau`` (n,) [N·m] for the sample stamped ``ns``."""
         out: list[Action] = []
+        if self.guard is not None:
+            self.wall = time_of(wall, now)
+            if self.braking is not None:
+                return out
         # Liveness first: while the arm is held every sample is answered by the hold, so
         # a late answer must still count as a sign of life or the hold would never end.
         if self.dog.answer(k, now):
@@ -191,7 +293,7 @@ class Mixer:
         out: list[Action] = []
         for k, silent in self.dog.check(now):
             out.append(Fault(k, silent))
-            if self.holding is None:
+            if self.holding is None and self.braking is None:
                 out += self._begin_hold(f"{self.names[k]} silent for {1e3 * silent:.1f} ms "
                                         "while samples flow")
         return out
@@ -217,9 +319,116 @@ class Mixer:
             out += self._emit(self.state[0], self.hold_effort())
         return out
 
+    # -- the brake (hardware) ----------------------------------------------------------
+    def brake_effort(self, at_rest: bool = False) -> FloatArray:
+        """The brake at the latest sample, ramped in from the last command (n,) [N·m];
+        ``at_rest``: its static part, fully in (what the arm is left holding)."""
+        assert self.guard is not None and self.state is not None
+        g = self.guard
+        _, q, v = self.state
+        tau = self.gravity(q) + self.static_bias + g.brake_kp * (self.brake_q - q)
+        if not at_rest:
+            tau = tau - g.brake_kd * v
+            w = min(1.0, (self.wall - self.brake_at) / g.brake_ramp) if g.brake_ramp > 0 \
+                else 1.0
+            tau = w * tau + (1.0 - w) * self.brake_from
+        return np.asarray(np.clip(tau, -self.limit, self.limit))
+
+    def final(self) -> FloatArray | None:
+        """The command to leave the arm holding when the graph exits, (n,) [N·m], or None
+        when the arm was never commanded (then nothing is sent).
+
+        Braked: the brake's static part at the latest pose. Otherwise the hold's static
+        part: gravity and the bias a settled homing measured, plus the hold's spring (no
+        velocity term: a damping command frozen at a moving sample would push on).
+        """
+        if self.engaged_at is None or self.state is None:
+            return None
+        if self.braking is not None and self.guard is not None:
+            return self.brake_effort(at_rest=True)
+        _, q, _ = self.state
+        if self.hold_q is None:
+            self.hold_q = q.copy()
+            self.hold_bias = self.last_tau - self.gravity(q) if self.keep_last \
+                else np.zeros(self.n)
+        tau = self.gravity(q) + self.hold_bias + self.hold_kp * (self.hold_q - q)
+        return np.asarray(np.clip(tau, -self.limit, self.limit))
+
+    def _limits(self, q: FloatArray) -> str | None:
+        assert self.guard is not None
+        g = self.guard
+        out = np.flatnonzero((q <= g.lower) | (q >= g.upper))
+        if not out.size:
+            return None
+        j = int(out[0])
+        return (f"{g.joints[j]} at {q[j]:.3f} rad, at or beyond its limit "
+                f"[{g.lower[j]:.3f}, {g.upper[j]:.3f}] rad"
+                + ("" if self.engaged_at is not None else
+                   ": the arm rests at its stop; move it inside its limits, then start again"))
+
+    def _trip(self, cause: str) -> list[Action]:
+        """Brake for the rest of the run (once)."""
+        assert self.state is not None
+        self.braking = cause
+        self.brake_q = self.state[1].copy()
+        self.brake_from = self.last_tau.copy()
+        self.brake_at = self.wall
+        out: list[Action] = [Note("error", f"braking the arm (gravity plus a soft PD): {cause}"),
+                             Trip(cause)]
+        if self.engaged_at is not None and self.state[0] > self.last_ns:
+            out += self._emit(self.state[0], self.brake_effort())
+        return out
+
     def _emit(self, ns: int, tau: FloatArray) -> list[Action]:
+        timing = None
+        if self.guard is not None:
+            if self.state is None or not self.armed:
+                return []  # no effort before an admitted sample and the manager's first phase
+            if self.engaged_at is None:
+                if self.braking is not None:
+                    return []  # never engaged: an arm found at a fault is left alone
+                self.engaged_at = self.wall
+            if self.guard.engage_ramp > 0:
+                tau = tau * min(1.0, (self.wall - self.engaged_at) / self.guard.engage_ramp)
+            if self.braking is None:
+                timing = self.guard.monitor.command(ns, self.wall)
         self.last_tau = tau
         self.last_ns = ns
         for old in [t for t in self.buf if t <= ns]:
             del self.buf[old]
-        return [Command(ns, tau)]
+        out: list[Action] = [Command(ns, tau)]
+        return out + self._timing(timing, ns) if timing is not None else out
+
+    def _timing(self, verdict: tuple[str, str], ns: int) -> list[Action]:
+        """A slow loop brakes the arm; a one-off stall in a trial aborts it (its data are
+        disturbed), and outside one (at rest, or homing, which the manager checks) is let be."""
+        kind, cause = verdict
+        if kind == "slow":
+            return self._trip(cause)
+        if self.holding is None and not self.homing and self.window[0] <= ns < self.window[1]:
+            return [Trip(f"the loop stalled: {cause}", brake=False),
+                    *self._begin_hold(f"the loop stalled: {cause}")]
+        return []
+
+
+def hardware_guard(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable
+                   ) -> tuple[Guard, list[str]]:
+    """The :class:`Guard` of a hardware run of ``cfg`` along ``ref``, and the lines that
+    state its latency budget and brake (:func:`ilc_ros.core.design.latency_budget`)."""
+    from ilc_ros.core.design import latency_budget  # (the design check needs scipy)
+
+    s = cfg["safety"]
+    budget = latency_budget(cfg, model, ref)
+    # The median over half a second: instability needs the delay sustained over several of
+    # the loop's oscillations (130 ms at these gains), while the nodes' work as a phase is
+    # prepared delays 150-200 ms of samples by 8-11 ms once (measured on this composed
+    # graph at 200 Hz, the arm at rest in the hold).
+    window = max(8, round(0.5 * float(cfg["trial"]["rate"])))
+    return Guard(LoopMonitor(budget.bound, s["stall"], window), model.lower, model.upper,
+                 budget.brake_kp, budget.brake_kd, s["brake_ramp"], s["engage_ramp"],
+                 list(cfg["robot"]["joints"])), budget.lines
+
+
+def time_of(wall: float | None, now: float) -> float:
+    """The wall time an input came with: ``wall``, or the wall clock read now."""
+    return time.time() if wall is None else wall

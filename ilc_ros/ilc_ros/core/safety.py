@@ -11,6 +11,7 @@ lockstep and offline abort at the same sample. :class:`StateGuard` admits a
 
 from __future__ import annotations
 
+from array import array
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
@@ -22,7 +23,8 @@ from ilc_ros.core.errors import IlcConfigError, IlcValueError
 from ilc_ros.core.joints import JointMap
 from ilc_ros.core.trajectory import RunUp, SampledTrajectory, SineTrajectory, Trajectory
 
-__all__ = ["Envelope", "Watchdog", "JointSample", "StateGuard", "check_reference"]
+__all__ = ["Envelope", "Watchdog", "LoopMonitor", "JointSample", "StateGuard",
+           "check_reference"]
 
 
 @dataclass(frozen=True)
@@ -170,6 +172,89 @@ class Watchdog:
                 first = self.waiting[k]
                 found.append((k, now - (since if first is None else first)))
         return found
+
+
+class LoopMonitor:
+    """Is a loop closed through the host closed in time? The mixer's rule on hardware.
+
+    Every admitted sample and every command is timed against the sample's stamp. The
+    arm's clock need not be this host's: the offset is the least ``arrival - stamp`` seen
+    (the fastest delivery), so a latency here is the time a sample took beyond the fastest
+    one, to its command. Two verdicts, each with its cause in one line:
+
+    * ``"slow"``: the median latency of the last ``window`` commands is above ``bound``,
+      beyond which feedback through the graph is no longer stable with margin
+      (:func:`ilc_ros.core.design.latency_budget`);
+    * ``"stall"``: one sample older than ``stall`` when it arrives or is answered, or a gap
+      of more than ``stall`` between consecutive stamps: the arm held a stale command that
+      long (the graph froze, or the arm's stream did). A stall is one event: the median
+      starts again after it, so the backlog it leaves is not taken for a slow loop.
+
+    Parameters
+    ----------
+    bound : float [s]
+        Latency budget of the loop, > 0.
+    stall : float [s]
+        Longest tolerable age of one sample, or gap between two, > 0.
+    window : int
+        Commands the median runs over.
+    """
+
+    def __init__(self, bound: float, stall: float, window: int = 8) -> None:
+        if not (np.isfinite(bound) and bound > 0):
+            raise IlcConfigError("safety.max_latency", bound, "must be > 0 s (0 derives it; "
+                                 "the design leaves no latency for the graph)")
+        if not (np.isfinite(stall) and stall > 0):
+            raise IlcConfigError("safety.stall", stall, "must be > 0 s")
+        self.bound, self.stall, self.window = float(bound), float(stall), int(window)
+        self.offset: float | None = None  # least arrival - stamp [s]
+        self.last_stamp: int | None = None
+        self.recent = np.zeros(self.window)
+        self.count = 0
+        self.latencies = array("d")  # every command's, for the run's figures [s]
+
+    def _age(self, ns: int, wall: float) -> float:
+        return wall - ns * 1e-9 - (self.offset or 0.0)
+
+    def _stalled(self, what: str, seconds: float) -> tuple[str, str]:
+        self.count = 0
+        return "stall", f"{what} {1e3 * seconds:.0f} ms (safety.stall {1e3 * self.stall:g} ms)"
+
+    def state(self, ns: int, wall: float) -> tuple[str, str] | None:
+        """A sample stamped ``ns`` [ns] arrived at ``wall`` [s, the wall clock]: a verdict."""
+        seen = wall - ns * 1e-9
+        if self.offset is None or seen < self.offset:
+            self.offset = seen
+        gap = 0.0 if self.last_stamp is None else (ns - self.last_stamp) * 1e-9
+        self.last_stamp = ns if self.last_stamp is None else max(ns, self.last_stamp)
+        if gap > self.stall:
+            return self._stalled("no sample of the arm for", gap)
+        if (age := self._age(ns, wall)) > self.stall:
+            return self._stalled("a sample arrived late by", age)
+        return None
+
+    def command(self, ns: int, wall: float) -> tuple[str, str] | None:
+        """The command answering the sample stamped ``ns`` [ns] left at ``wall`` [s]."""
+        lat = self._age(ns, wall)
+        self.latencies.append(lat)
+        if lat > self.stall:
+            return self._stalled("a command left its sample's time by", lat)
+        self.recent[self.count % self.window] = lat
+        self.count += 1
+        if self.count >= self.window and (med := float(np.median(self.recent))) > self.bound:
+            return "slow", (f"state-to-command latency {1e3 * med:.2f} ms (median of "
+                            f"{self.window}) above the {1e3 * self.bound:.2f} ms the PD loop "
+                            "tolerates at this rate with margin")
+        return None
+
+    def figures(self) -> dict[str, float]:
+        """``latency_p50_ms``, ``latency_p99_ms``, ``latency_max_ms`` of every command."""
+        if not self.latencies:
+            return {}
+        lat = 1e3 * np.asarray(self.latencies)
+        return {"latency_p50_ms": float(np.percentile(lat, 50)),
+                "latency_p99_ms": float(np.percentile(lat, 99)),
+                "latency_max_ms": float(lat.max())}
 
 
 class JointSample(Protocol):

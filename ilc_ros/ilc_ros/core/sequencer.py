@@ -29,6 +29,9 @@ from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
 from ilc_ros.transport import protocol as evt
 
+#: A ``fault`` whose reason starts so is the mixer's brake: the run stops.
+BRAKED = "brake"
+
 __all__ = ["Sequencer", "CONTROLLERS", "FOLLOWERS"]
 
 NS = 1_000_000_000
@@ -73,6 +76,8 @@ class Sequencer:
         self.q = np.full_like(self.book.memory, np.nan)
         self.rt_stats: dict[str, Any] = {}
         self.abort_reason: str | None = None
+        #: what went wrong on the way, though the run went on: the run exits non-zero
+        self.incidents: list[str] = []
         self.plant_done = self.got_truth = self.plant_started = False
         self.phase_n, self.phase_crc = exp.n_samples, 0
         self.out: list[Action] = []
@@ -155,6 +160,9 @@ class Sequencer:
                 self.abort_reason = "the plant ended the trial early"
             if self.got_truth or self.mode == "hardware":
                 self._end_trial()
+        elif isinstance(ev, evt.Fault) and (ev.reason or "").startswith(BRAKED) \
+                and s is not State.DONE:
+            self._braked(ev.reason or "")
         elif isinstance(ev, evt.Abort | evt.Fault) and ev.source and s is State.RUNNING \
                 and not self.hw.homing and self.abort_reason is None \
                 and (isinstance(ev, evt.Fault) or ev.trial == k):
@@ -200,6 +208,7 @@ class Sequencer:
                 err, speed = self.hw.settle.worst(q, v)
                 self.out.append(act.Log("info", f"trial {self.k}: homing {verdict} (error "
                                             f"{err:.4f} rad, speed {speed:.4f} rad/s)"))
+
                 self.hw.end_homing(verdict == "settled")
                 self._goto(State.IDLE)
         else:
@@ -314,6 +323,7 @@ class Sequencer:
         self.abort_reason = f"{ev.source}: {ev.reason}"
         if isinstance(ev, evt.Fault):
             self.abort_reason += f" (silent {ev.silent_ms:.1f} ms)"
+        self.incidents.append(f"trial {self.k} aborted by {self.abort_reason}")
         self.out.append(act.Log("error", f"trial {self.k} aborted by {self.abort_reason}; "
                                      "the mixer holds the arm"))
         if self.mode == "hardware":
@@ -333,7 +343,7 @@ class Sequencer:
 
     def _next_trial(self) -> None:
         if self.k >= self.iterations:
-            self.store.write(finished=True)
+            self.store.write(finished=True, incidents=self.incidents)
             self._send(evt.Shutdown(self.k))
             self._goto(State.CLOSING)
             return
@@ -341,9 +351,21 @@ class Sequencer:
         self.hw.next_trial()
         self._goto(State.IDLE)
 
+    def _braked(self, reason: str) -> None:
+        """The mixer braked the arm (a loop not closed in time, a joint at its limit): the
+        running trial is aborted and the run stops, since the brake holds for the rest of it."""
+        cause = f"the arm was braked: {reason[len(BRAKED):].lstrip(': ')}"
+        if self.state is State.RUNNING and self.mode == "hardware" and not self.hw.homing:
+            r, max_err, count = self.hw.score(self.start_ns)
+            if count:
+                self.store.add_trial(self.k, r, "aborted", max_error=max_err, samples=count,
+                                     abort_reason=cause,
+                                     wall_s=round(self.clock.perf() - self.t_wall, 3))
+        self._fail(cause)
+
     def _fail(self, reason: str) -> None:
         self.out.append(act.Log("fatal", reason))
-        self.store.write(finished=False, error=reason)
+        self.store.write(finished=False, error=reason, incidents=self.incidents)
         self._send(evt.Abort(self.k, reason=reason))
         self._send(evt.Shutdown(self.k))
         self._goto(State.DONE)

@@ -8,6 +8,7 @@ same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -21,6 +22,7 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
@@ -298,7 +300,10 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
     process exits with 2.
     """
     sched = realtime_priority()
-    rclpy.init(args=args)
+    # Our own signal handling, not rclpy's: its handler shuts the context down at once, and
+    # the effort mixer must still publish the arm's last command while it is destroyed.
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    signal.signal(signal.SIGTERM, _interrupt)
     if banner:
         rclpy.logging.get_logger("ilc_ros").info(f"{banner}, {sched}")
     nodes: list[IlcNode] = []
@@ -319,6 +324,11 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
             node.destroy_node()
         rclpy.try_shutdown()
     return code
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    """SIGTERM ends a node as Ctrl-C does: through its ``finally``."""
+    raise KeyboardInterrupt
 
 
 def run(factory: Callable[[], IlcNode]) -> None:

@@ -1,14 +1,12 @@
-"""Effort mixer: eq. 3 with saturation, one command per sample, and a watchdog.
+"""Effort mixer: eq. 3 with saturation, one command per sample, a watchdog and the brake.
 
 Sums ``/ilc/effort/{inverse_dynamics,feedback,learning}`` answering the same
 ``/joint_states`` stamp and publishes exactly one ``/effort_controller/commands``
 (ros2_control's JointGroupEffortController input) per sample, plus (real time) the same
 command stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time
-and on hardware, a contributor silent for longer than ``safety.watchdog_timeout`` while
-samples flow, or an ``abort`` event (the PD node's safety envelope, the manager), makes
-it hold the arm for the rest of the trial: PD plus gravity at the position where the
-hold began, never zero torque under gravity. A silent contributor is also reported as a
-``fault`` event, which aborts the trial.
+and on hardware a silent contributor or an ``abort`` holds the arm for the trial (PD plus
+gravity; a ``fault`` event); on hardware a loop not closed in time or a joint at its limit
+brakes it for the run (``fault``, ``brake: ...``). The rules are :class:`Mixer`'s.
 """
 
 from __future__ import annotations
@@ -23,9 +21,10 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import build_model
+from ilc_ros.core.experiment import Experiment, build_model
 from ilc_ros.core.joints import JointMap
-from ilc_ros.core.mixer import Action, Command, Fault, Mixer
+from ilc_ros.core.mixer import Action, Command, Fault, Guard, Mixer, Trip, hardware_guard
+from ilc_ros.core.model import RobotModel
 from ilc_ros.core.trial import unmatched
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
@@ -37,21 +36,19 @@ SOURCES = (topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC)
 
 
 class EffortMixerNode(IlcNode):
-    """Sum, saturate to ``robot.effort_limit``, publish; hold on a dead feedback source.
-
-    The rules are :class:`~ilc_ros.core.mixer.Mixer`'s; this node feeds it and carries
-    out its actions.
-    """
+    """Sum, saturate, publish; hold or brake. The rules are :class:`Mixer`'s; this node
+    feeds it and carries out its actions."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("effort_mixer", ["safety"], **kwargs)
+        super().__init__("effort_mixer", ["safety", "controller", "design", "trajectory",
+                                          "trial", "learning"], **kwargs)
         self.cfg["config_dir"] = str(Path.cwd())
         model = build_model(self.cfg)
         s = self.cfg["safety"]
         self.mixer = Mixer(np.asarray(self.cfg["robot"]["effort_limit"]),
                            np.asarray(s["hold_kp"]), np.asarray(s["hold_kd"]), model.gravity,
                            float(s["watchdog_timeout"]), hold_off_trial=self.mode == "hardware",
-                           names=SOURCES)
+                           names=SOURCES, guard=self.guard_of(model))
         self.realtime = self.mode != "lockstep"
         self.jmap = JointMap(self.joints)
         self.guard = self.state_guard(model)
@@ -63,13 +60,22 @@ class EffortMixerNode(IlcNode):
         self.subs = [(topic, self.create_subscription(  # raw: see JointStateReader
             JointState, topic, lambda m, k=k: self.on_contribution(k, m), STATE_QOS, raw=True))
             for k, topic in enumerate(SOURCES)]
-        self.pending: int | None = None  # the trial prepared and not yet answered 'ready'
+        self.pending: int | None = None  # the trial prepared, not answered 'ready' yet
         self.steady_timer(0.05, self.try_ready)  # a link may come up with no message
         self.create_subscription(String, topics.EVENTS, self.on_event, EVENT_QOS)
         if self.realtime:  # the state is needed only to hold the arm
             self.create_subscription(JointState, topics.JOINT_STATES, self.on_state, STATE_QOS,
                                      raw=True)
-            self.create_timer(0.002, self.watchdog, clock=Clock(clock_type=ClockType.STEADY_TIME))
+            self.create_timer(0.002, lambda: self.act(self.mixer.check(time.monotonic())),
+                              clock=Clock(clock_type=ClockType.STEADY_TIME))  # the watchdog
+
+    def guard_of(self, model: RobotModel) -> Guard | None:
+        """Hardware: the loop's latency budget and the brake, stated in the log."""
+        if self.mode != "hardware":
+            return None
+        guard, lines = hardware_guard(self.cfg, model, Experiment(self.cfg, model=model).ref)
+        self.get_logger().info("\n".join(lines))
+        return guard
 
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
@@ -80,15 +86,14 @@ class EffortMixerNode(IlcNode):
         elif isinstance(ev, Abort):
             self.act(self.mixer.abort(f"trial {ev.trial} aborted: {ev.reason}"))
         elif isinstance(ev, Prepare):
-            self.mixer.prepare(ev.start_ns)
+            self.mixer.prepare(ev.start_ns, ev.homing)
             self.pending = ev.trial  # (a repeat is answered again: the answer was lost)
             self.try_ready()
         elif isinstance(ev, Shutdown):
             self.finish(0)
 
     def try_ready(self) -> None:
-        """``ready`` once the contributions and the commands are connected (a command lost
-        at a trial's start is never sent again; see :func:`core.trial.unmatched`)."""
+        """``ready`` once the contributions and the commands are connected (:func:`unmatched`)."""
         if self.pending is None:
             return
         links = [(t, sub.get_publisher_count(), 1) for t, sub in self.subs]
@@ -103,7 +108,7 @@ class EffortMixerNode(IlcNode):
     def on_state(self, data: bytes) -> None:
         if (state := self.admit_state(self.guard, data)) is not None:
             ns, q, v = state
-            self.act(self.mixer.sample(ns, q, v, time.monotonic()))
+            self.act(self.mixer.sample(ns, q, v, time.monotonic(), time.time()))
 
     def on_contribution(self, k: int, data: bytes) -> None:
         try:
@@ -112,11 +117,7 @@ class EffortMixerNode(IlcNode):
         except IlcError as exc:
             self.reject(SOURCES[k], exc)
             return
-        self.act(self.mixer.contribution(k, msg.ns, tau, time.monotonic()))
-
-    def watchdog(self) -> None:
-        """Real time only: the mixer's watchdog (see :meth:`Mixer.check`)."""
-        self.act(self.mixer.check(time.monotonic()))
+        self.act(self.mixer.contribution(k, msg.ns, tau, time.monotonic(), time.time()))
 
     def act(self, actions: list[Action]) -> None:
         """Carry out the mixer's actions, in order."""
@@ -125,14 +126,23 @@ class EffortMixerNode(IlcNode):
                 self.cmd_pub.publish(self.cmd.command(a.tau))
                 if self.realtime:  # the plant times its answers with it
                     self.total_pub.publish(self.total.effort(a.ns, a.tau))
-            elif isinstance(a, Fault):
-                self.events.publish(FaultEvent(
+            elif isinstance(a, Fault | Trip):  # a Trip: the brake (the run stops)
+                self.events.publish((FaultEvent(
                     -1, source=SOURCES[a.source], reason="watchdog", silent_ms=1e3 * a.silent,
-                    wall_ns=time.time_ns()).to_msg())
-            elif a.level == "error":
-                self.get_logger().error(a.text)
+                    wall_ns=time.time_ns()) if isinstance(a, Fault) else FaultEvent(
+                    -1, source=self.get_name(), reason=a.reason,
+                    wall_ns=time.time_ns())).to_msg())
             else:
-                self.get_logger().info(a.text)
+                log = self.get_logger()
+                (log.error if a.level == "error" else log.info)(a.text)
+
+    def destroy_node(self) -> None:
+        """Leave the arm a command it may keep (see :meth:`Mixer.final`), then go."""
+        if self.mode == "hardware" and (tau := self.mixer.final()) is not None:
+            for _ in range(3):  # three, in case one is dropped (rclpy's context is up still)
+                self.cmd_pub.publish(self.cmd.command(tau))
+            self.get_logger().info(f"final command {np.array2string(tau, precision=4)} N·m")
+        super().destroy_node()
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,7 +1,9 @@
 """Command-line front end of ``scripts/run_experiment.py`` (also ``ilc_run_experiment``).
 
-Exit codes: 0 success, 1 a run failed (a node crashed, a trial timed out), 2 bad
-input (configuration or arguments), 130 interrupted.
+Exit codes: 0 success, 1 a run failed or went wrong on the way (a node crashed, a trial
+timed out or was aborted, the arm was held or braked, a homing move failed; the first
+cause is the last line printed), 2 bad input (configuration or arguments, or a host the
+hardware calibration refused), 130 interrupted.
 """
 
 from __future__ import annotations
@@ -37,6 +39,11 @@ def main(argv: list[str] | None = None) -> int:
               f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
               flush=True)
         _design_check(cfg)
+        if opts.mode == "hardware" and cfg["hardware"]["interface"] == "effort" \
+                and cfg["safety"]["calibration"] > 0:
+            from ilc_ros.runner.calibrate import calibrate
+
+            calibrate(cfg, opts)  # before the arm moves; IlcConfigError refuses the host
         t0 = time.perf_counter()
         if opts.mode == "offline":
             code = _run_offline(cfg, out, opts.quiet)
@@ -54,7 +61,11 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         return 130
     print(f"wall time {time.perf_counter() - t0:.1f} s; summary: {out / 'summary.json'}")
-    if code == 0 and opts.mode != "offline":
+    if code != 0:
+        if (cause := first_cause(out)) is not None:  # after the nodes' reports: the cause
+            print(f"error: {cause}", file=sys.stderr, flush=True)
+        return code
+    if opts.mode != "offline":
         if opts.record and not opts.no_report:
             from ilc_ros.report import make_report
 
@@ -62,7 +73,33 @@ def main(argv: list[str] | None = None) -> int:
         else:
             trials = json.loads((out / "summary.json").read_text())["trials"]
             print_table2(cfg["robot"]["joints"], trials)
+    if (cause := first_cause(out)) is not None:
+        print(f"error: {cause}", file=sys.stderr, flush=True)
+        return 1
     return code
+
+
+def first_cause(out: Path) -> str | None:
+    """What first went wrong in the run at ``out`` (summary.json), or None.
+
+    A run that failed names its error; one that finished names the first aborted trial,
+    or the first incident the manager wrote (a hold, a failed homing move).
+    """
+    try:
+        doc = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError):
+        return None
+    causes: list[str] = []
+    for t in doc.get("trials", []):
+        if t.get("status") == "aborted":
+            causes.append(f"trial {t['index']} aborted"
+                          + (f": {t['abort_reason']}" if t.get("abort_reason") else ""))
+            break
+    incidents = [str(x) for x in doc.get("incidents", []) or []]
+    if doc.get("error"):
+        return str(doc["error"])
+    first = incidents[:1] + causes
+    return first[0] if first else None
 
 
 def _design_check(cfg: dict[str, Any]) -> None:

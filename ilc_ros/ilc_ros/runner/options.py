@@ -70,14 +70,15 @@ def _parser() -> argparse.ArgumentParser:
                     metavar="SECTION.KEY=VALUE", help="override one config key (repeatable)")
     ap.add_argument("--processes", choices=LAYOUTS, default=None,
                     help="graph layout: one process per node, or all in one process "
-                         "(default: composed in realtime, separate otherwise)")
+                         "(default: composed in realtime and hardware, separate otherwise)")
     ap.add_argument("--domain-id", type=int, default=None,
                     help="ROS_DOMAIN_ID (default: a free one)")
     ap.add_argument("--discovery-range", choices=("localhost", "subnet"), default="localhost",
                     help="ROS_AUTOMATIC_DISCOVERY_RANGE (default localhost)")
     ap.add_argument("--no-record", action="store_true", help="graph modes: no bags")
     ap.add_argument("--rt-priority", type=int, default=20, metavar="P",
-                    help="realtime: run the nodes SCHED_FIFO at priority P where permitted "
+                    help="realtime and hardware: run the nodes SCHED_FIFO at priority P where "
+                         "permitted "
                          "(0: normal scheduling; default 20)")
     ap.add_argument("--no-report", action="store_true", help="skip the report at the end")
     ap.add_argument("--quiet", action="store_true", help="no per-trial lines")
@@ -91,8 +92,10 @@ def _parser() -> argparse.ArgumentParser:
 
 def default_layout(mode: str) -> str:
     """The layout of a run that names none: ``composed`` in real time, where only it holds
-    1 kHz on 2 cores (docs/benchmarks.md), ``separate`` (as ``ros2 run``) otherwise."""
-    return "composed" if mode == "realtime" else "separate"
+    1 kHz on 2 cores (docs/benchmarks.md), and on hardware, whose feedback must close in
+    time (one process: no hop between PD, mixer and the arm's topics); ``separate`` (as
+    ``ros2 run``) otherwise."""
+    return "composed" if mode in ("realtime", "hardware") else "separate"
 
 
 def parse_args(argv: list[str] | None = None) -> Options:

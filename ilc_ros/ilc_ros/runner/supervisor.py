@@ -225,8 +225,9 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
     ros_args = ["--ros-args", "--params-file", str(params)]
     with private_domain(opts.domain_id) as domain:
         env = graph_env(domain, opts.discovery_range)
-        rt_priority = opts.rt_priority if mode == "realtime" else 0
-        if mode == "realtime":
+        # Hardware gets real time's treatment: SCHED_FIFO where permitted, locked memory.
+        rt_priority = opts.rt_priority if mode in ("realtime", "hardware") else 0
+        if rt_priority > 0:
             limits = MachineLimits.read(opts.rt_priority)
             print(limits.describe(opts.rt_priority, NODE_RTTIME_US), flush=True)
             for warning in limits.warnings(opts.rt_priority):
