@@ -22,12 +22,11 @@ ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 PYTHON = sys.executable
 RUNNER = ROOT / "scripts" / "run_experiment.py"
-#: The wall-clock tests' floors (99.5 % on time, a 20 ms hold, the stand-ins' 2 mrad without a
-#: rollback) were set where the offline core ran 24,000-27,000 steps/s (docs/benchmarks.md,
-#: 2026-12-15) and hold where it ran about 1.7x slower. On a machine where it runs below
-#: this, Python cannot close a 1 kHz loop across processes in time, so those tests are
-#: skipped with the figure, not failed: a machine that ran it at 4,000 steps/s failed four
-#: of them, before any change, while every lockstep test passed.
+#: The wall-clock tests' learning and timing floors (99.5 % on time, a 20 ms hold, the
+#: stand-ins' 2 mrad without a rollback) were set where the offline core ran 24,000-27,000
+#: steps/s (docs/benchmarks.md, 2026-12-15) and hold where it ran about 1.7x slower. On a
+#: machine where it runs below this, those floors are left out, with the figure printed;
+#: every other assertion of the test, its safety ones first, runs on any machine.
 WALLCLOCK_MIN_STEPS = 10_000.0
 
 
@@ -47,15 +46,14 @@ def offline_steps_per_second() -> float:
     return max(rates)
 
 
-@pytest.fixture(autouse=True)
-def _wallclock_machine(request: pytest.FixtureRequest) -> None:
-    """Skip a ``wallclock`` test on a machine too slow for its floors (see above)."""
-    if request.node.get_closest_marker("wallclock") is None:
-        return
+def fast_machine() -> bool:
+    """Whether this machine is fast enough for the wall-clock floors (see above); prints
+    the measured control either way, so a run's log says which assertions ran."""
     rate = offline_steps_per_second()
-    if rate < WALLCLOCK_MIN_STEPS:
-        pytest.skip(f"this machine runs the offline core at {rate:,.0f} steps/s, below the "
-                    f"{WALLCLOCK_MIN_STEPS:,.0f} the wall-clock floors need")
+    fast = rate >= WALLCLOCK_MIN_STEPS
+    print(f"machine: offline core {rate:,.0f} steps/s; wall-clock floors "
+          f"{'asserted' if fast else 'left out'} (they need {WALLCLOCK_MIN_STEPS:,.0f})")
+    return fast
 
 
 def processes_mentioning(text: str) -> list[tuple[int, str]]:

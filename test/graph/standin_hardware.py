@@ -6,18 +6,51 @@ the latest ``/effort_controller/commands`` (zero-order hold, as a JointGroupEffo
 does) and publishing ``/joint_states`` stamped with the wall time, in a joint order of its
 own. No reset service, no /clock: what a real arm offers.
 
+Options for judging a controller by what the arm went through (all off by default, so the
+default run is the one test_hardware.py and bench_standin.py have always had):
+
+``--cycle ruw``
+    ros2_control's read-update-write: each period the state is read, published stamped
+    with the read time, and the newest command that had arrived *before* that read is
+    applied for the period. A command answering state k acts from cycle k+1 on (state
+    k+2 is the first it moves). The default, ``immediate``, steps the plant with the
+    newest command right before publishing, so the answer to state k moves state k+1.
+``--hard-stops``
+    Joint hard stops ``STOP_MARGIN`` beyond the URDF's limits (see ``STOP_LOWER`` and
+    ``STOP_UPPER``), as a perfectly inelastic contact inside the plant's integration.
+``--limp``
+    Zero torque before the first command (a JointGroupEffortController just activated:
+    the arm falls under gravity, onto its stops with ``--hard-stops``), instead of a
+    servo holding its pose until the first command.
+``--start q1,q2,q3,q4``
+    The start pose [rad] (default: the variant's). Write ``--start=-0.5,...`` for a
+    negative first value, or argparse takes it for an option.
+``--record FILE``
+    The arm's own record as JSON (see :meth:`ArmCore.record`), rewritten every 0.5 s and
+    at exit (SIGINT and SIGTERM too), so even a SIGKILL leaves one at most 0.5 s old.
+
 Usage: python standin_hardware.py --rate 200 --seconds 300 [--variant unseen]
+[--cycle ruw] [--hard-stops] [--limp] [--start=q1,q2,q3,q4] [--record arm.json]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import os
 import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pinocchio as pin
 import rclpy
 from ilc_ros.core.config import validate_config
 from ilc_ros.core.experiment import build_model, build_plant
+from ilc_ros.core.plant import Plant
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -26,14 +59,40 @@ from std_msgs.msg import Float64MultiArray
 
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 PUBLISHED_ORDER = ["joint4", "joint2", "joint1", "joint3"]  # names, not positions, count
+CYCLES = ("immediate", "ruw")
 
+#: The OpenManipulator-X's joint limits [rad], as its URDF gives them.
+URDF_LOWER = np.array([-math.pi, -1.5, -1.5, -1.7])
+URDF_UPPER = np.array([math.pi, 1.5, 1.4, 1.97])
+#: The hard stops sit this far beyond the URDF's limits [rad]: the URDF's limits are the
+#: software ones, the metal is a little further, and a safety envelope that works stops
+#: the arm at the URDF's limit before it touches.
+STOP_MARGIN = 0.05
+STOP_LOWER = URDF_LOWER - STOP_MARGIN
+STOP_UPPER = URDF_UPPER + STOP_MARGIN
+#: Reaching a stop faster than this [rad/s] is a strike; slower is setting down on it.
+STRIKE_SPEED = 0.2
+#: A joint closer than this to a stop [rad] at a period's start is integrated in chunks
+#: with the contact; farther, the period is one plain plant step, bit for bit the arm
+#: without stops (reaching a stop from 0.05 rad away within 5 ms needs 10 rad/s, twice
+#: the XM430's no-load speed; a period that did is clamped at its end, see StoppedPlant).
+GUARD = 0.05
+#: At most this many strikes are listed in the record; ``strike_count`` counts them all.
+MAX_LISTED = 1000
+CHUNK = 1e-3  # s: the contact's integration chunk near a stop (see StoppedPlant)
+ON_STOP = 1e-4  # rad: a joint this close to its stop and
+ON_STOP_SPEED = 0.01  # rad/s this slow rests on it (StoppedPlant._side)
+WRITE_EVERY = 0.5  # s between rewrites of --record
 
-#: The project's stand-in, and one the project has never seen (its own payload, link
-#: masses, friction and armature, and a start far from q_d(0)): plant keys and start pose.
-#: Both stay within an OpenManipulator-X's: links 10-30 % over the URDF (the real arm
-#: weighs ~0.1 kg more), a 50-60 g payload, Coulomb friction inside the 0.015-0.11 N·m a
-#: third party identified on a real arm, armature 0.0025-0.006 kg·m² (J_rotor times
-#: 353.5², not published), the encoder's 1.534 mrad and the bus's 0.024 rad/s steps.
+#: The project's stand-in, one the project has never seen (its own payload, link masses,
+#: friction and armature, and a start far from q_d(0)) and a heavy one (a 90 g payload
+#: off the end-effector frame's origin, the most inertia, armature and friction): plant
+#: keys and start pose. All stay within an OpenManipulator-X's: links 10-30 % over the
+#: URDF (the real arm weighs ~0.1 kg more), a 50-90 g payload, Coulomb friction inside
+#: the 0.015-0.11 N·m a third party identified on a real arm, armature 0.0025-0.008 kg·m²
+#: (J_rotor times 353.5², not published), the encoder's 1.534 mrad and the bus's
+#: 0.024 rad/s steps. Gravity at joint2, arm stretched out: 1.18 N·m (project), 1.35
+#: (unseen), 1.39 (heavy), inside hardware.yaml's 1.5 N·m effort limit.
 VARIANTS: dict[str, tuple[dict[str, object], list[float]]] = {
     "project": ({
         "mass_scale": 1.15, "inertia_scale": 1.25, "viscous": [0.2, 0.35, 0.25, 0.2],
@@ -47,67 +106,523 @@ VARIANTS: dict[str, tuple[dict[str, object], list[float]]] = {
         "payload_com": [0.03, 0.0, 0.01], "armature": [0.006, 0.005, 0.003, 0.0025],
         "substeps": 20, "sensor_resolution": 1.5339808e-3,
         "velocity_resolution": 0.023981}, [-0.5, 0.6, -0.4, -0.6]),
+    "heavy": ({
+        "mass_scale": 1.2, "inertia_scale": 1.4, "viscous": [0.25, 0.5, 0.4, 0.18],
+        "coulomb": [0.1, 0.11, 0.09, 0.05], "payload_mass": 0.09,
+        "payload_com": [0.035, 0.01, -0.02], "armature": [0.008, 0.007, 0.005, 0.003],
+        "substeps": 20, "sensor_resolution": 1.5339808e-3,
+        "velocity_resolution": 0.02398}, [0.9, 0.2, 0.3, -0.9]),
 }
+
+
+@dataclass
+class StepReport:
+    """What one period of the plant did at the stops."""
+
+    #: (time [s], joint index, speed into the stop [rad/s], -1 lower stop / +1 upper) of
+    #: each joint reaching a stop
+    impacts: list[tuple[float, int, float, int]] = field(default_factory=list)
+    contact_time: float = 0.0  # s of the period with any joint on a stop
+    peak: np.ndarray = field(default_factory=lambda: np.zeros(4))  # max |v| [rad/s]
+
+
+class StoppedPlant:
+    """The core's plant, optionally with hard stops at ``stops = (lower, upper)`` [rad].
+
+    A stop is a stiff, fully damped (inelastic) contact: after an integration substep
+    that took a joint past its stop, the joint is put on the stop and its velocity into
+    the stop is zeroed; the velocity it had then is the impact speed. While a joint rests
+    on its stop and is pushed into it, the stop's reaction torque (what holds that joint's
+    acceleration at 0, from M(q)) is added to its effort, so the rest of the arm moves as
+    it does beside a locked joint, not beside one falling into the stop and put back; a
+    reaction the plant's effort limit clips leaves a little excursion, clamped as above.
+    q never passes a stop.
+
+    Far from the stops a period is one step of the plain plant. Near one it is integrated
+    in chunks of about ``CHUNK`` s by copies of the same arm with the same substep length
+    (so the same numbers until a contact); a chunk in which a free joint passed a stop is
+    done again one substep at a time, so an impact is found within one substep (0.25 ms
+    at 200 Hz) and its speed is overstated by at most that substep's acceleration. The
+    chunks keep an arm lying on its stops at 200 Hz to about a tenth of a core, where
+    substep by substep took a quarter.
+    """
+
+    def __init__(self, plant: dict[str, Any], period: float,
+                 stops: tuple[np.ndarray, np.ndarray] | None) -> None:
+        cfg = validate_config({"plant": plant})
+        model = build_model(cfg)
+        self.period = period
+        self.plant = build_plant(cfg, model, period)
+        self.stops = stops
+        if stops is None:
+            return  # the plain plant: what the stand-in always was
+        n = self.plant.substeps
+        h = period / n
+        # the largest divisor of the substeps that keeps a chunk within CHUNK
+        k = max(d for d in range(1, n + 1) if n % d == 0 and (d == 1 or d * h <= CHUNK))
+        self.n_chunks = n // k
+        if self.plant.disturbance.active:
+            # the copies would draw the disturbance per chunk, not per period
+            raise ValueError("hard stops need a plant without disturbances")
+
+        def copy(substeps: int) -> Plant:
+            c = validate_config({"plant": dict(plant, substeps=substeps)})
+            return build_plant(c, model, substeps * h)
+
+        self.chunk = copy(k)
+        self.single = copy(1)
+        pm = self.plant.model
+        if list(pm.model.names)[1:] == JOINTS:  # Pinocchio's order is ours: skip the checks
+            self._aba = lambda q, v, f: pin.aba(pm.model, pm.data, q, v, f)
+        else:
+            self._aba = pm.aba
+
+    @property
+    def q(self) -> np.ndarray:
+        """True joint positions [rad]."""
+        return self.plant.q
+
+    @property
+    def v(self) -> np.ndarray:
+        """True joint velocities [rad/s]."""
+        return self.plant.v
+
+    def reset(self, q0: Sequence[float]) -> None:
+        """At rest at ``q0``."""
+        self.plant.reset(np.asarray(q0, dtype=np.float64), np.zeros(4))
+
+    def measure(self) -> tuple[np.ndarray, np.ndarray]:
+        """The sensor's reading."""
+        return self.plant.measure()
+
+    @property
+    def last_effort(self) -> np.ndarray:
+        """The effort applied over the last period (saturated) [N·m]."""
+        return self.plant.last_effort
+
+    def contact(self) -> np.ndarray:
+        """Per joint: -1 resting on its lower stop, +1 on its upper, 0 free."""
+        if self.stops is None:
+            return np.zeros(4, dtype=int)
+        return self._side(self.q, self.v).astype(int)
+
+    def _side(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Per joint: -1.0 resting on its lower stop, +1.0 on its upper, 0.0 free.
+
+        Resting: within ``ON_STOP`` of it and slower than ``ON_STOP_SPEED``. A held
+        joint is put back on its stop at each chunk's start (``_hold``); the speed keeps
+        a joint that arrives fast and ends a chunk just short of its stop a free one, so
+        its impact in the next chunk counts.
+        """
+        assert self.stops is not None
+        lo, hi = self.stops
+        # the stops are far apart: at most one of the two holds
+        up = (hi - q <= ON_STOP).astype(np.float64) - (q - lo <= ON_STOP)
+        return up * (np.abs(v) < ON_STOP_SPEED)
+
+    def step(self, tau: np.ndarray, t0: float) -> StepReport:
+        """One period of ``tau`` starting at time ``t0`` [s]; what happened at the stops."""
+        p = self.plant
+        rep = StepReport()
+        if self.stops is None:
+            p.step(tau)
+            rep.peak = np.abs(p.v)
+            return rep
+        lo, hi = self.stops
+        if np.all(p.q - lo > GUARD) and np.all(hi - p.q > GUARD):
+            p.step(tau)
+            rep.peak = np.abs(p.v)
+            # only a joint over 10 rad/s gets here: clamped at the period's end
+            self._clamp(p.q, p.v, np.zeros(4, dtype=bool), t0 + self.period, rep)
+            return rep
+        c, s = self.chunk, self.single
+        tau = np.clip(tau, -p.effort_limit, p.effort_limit)
+        # Plant.step makes new arrays for q and v: the chunk's start stays as it was
+        q, v, t = p.q.copy(), p.v.copy(), t0
+        on = self._side(q, v) != 0
+        for _ in range(self.n_chunks):
+            q, v, lam = self._hold(q, v, tau, on)
+            c.q, c.v = q, v
+            c.step(tau + lam)
+            if np.any(((c.q < lo) | (c.q > hi)) & ~on):  # a free joint hit: find when
+                s.q, s.v = q, v
+                for i in range(1, c.substeps + 1):
+                    s.q, s.v, lam = self._hold(s.q, s.v, tau, on)
+                    s.step(tau + lam)
+                    on = self._clamp(s.q, s.v, on, t + i * s.period, rep)
+                    rep.contact_time += s.period if on.any() else 0.0
+                q, v = s.q, s.v
+            else:
+                q, v = c.q, c.v
+                on = self._clamp(q, v, on, t + c.period, rep)
+                rep.contact_time += c.period if on.any() else 0.0
+            t += c.period
+        # the motor's effort: the stops' reaction is not on the bus
+        p.q, p.v, p.last_effort = q, v, tau
+        p.t += self.period
+        return rep
+
+    def _hold(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, on: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The joints ``on`` a stop that ``tau`` (saturated) pushes into it, held there:
+        ``(q, v, lam)`` with those joints on the stop at rest (a move of < ``ON_STOP``,
+        so a held joint does not creep off it) and the stops' torque [N·m] that keeps
+        their acceleration at 0 (a stop only pushes)."""
+        lam = np.zeros(4)
+        if not on.any():
+            return q, v, lam
+        side = self._side(q, v)
+        f = tau - self.plant.friction(v)
+        a = self._aba(q, v, f)
+        r = np.flatnonzero(side * a > 0)
+        if r.size == 0:
+            return q, v, lam
+        assert self.stops is not None
+        q, v = q.copy(), v.copy()
+        q[r] = np.where(side[r] < 0, self.stops[0][r], self.stops[1][r])
+        v[r] = 0.0
+        # a and f from before this (< ON_STOP, < ON_STOP_SPEED) snap: what is left of the
+        # held joints' acceleration is put back by the clamp
+        return q, v, self._reaction(q, v, f, a, side, r)
+
+    def _reaction(self, q: np.ndarray, v: np.ndarray, f: np.ndarray, a: np.ndarray,
+                  side: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """The stops' torque [N·m] on joints ``r`` (on the side ``side``) that keeps their
+        acceleration ``a`` under the net torque ``f`` at 0; a joint the stop would have to
+        pull is let go."""
+        lam = np.zeros(4)
+        if r.size == 1:  # the usual case, without the linear algebra's overhead
+            j = int(r[0])
+            e = np.zeros(4)
+            e[j] = 1.0
+            lam[j] = -a[j] / (self._aba(q, v, f + e)[j] - a[j])
+            if side[j] * lam[j] > 0:  # pulled off the stop after all
+                lam[j] = 0.0
+            return lam
+        # the columns r of M(q)^-1, from ABA (linear in the torque): cheaper than M's inverse
+        cols = np.empty((4, r.size))
+        for i, j in enumerate(r):
+            e = np.zeros(4)
+            e[j] = 1.0
+            cols[:, i] = self._aba(q, v, f + e) - a
+        keep = np.ones(r.size, dtype=bool)
+        while keep.any():  # a small active set: drop a joint the stop would have to pull
+            rk = r[keep]
+            lam_r = -np.linalg.solve(cols[np.ix_(rk, np.flatnonzero(keep))], a[rk])
+            pull = side[rk] * lam_r > 0
+            if not pull.any():
+                lam[rk] = lam_r
+                break
+            keep[np.flatnonzero(keep)[pull]] = False
+        return lam
+
+    def _clamp(self, q: np.ndarray, v: np.ndarray, was_on: np.ndarray, t: float,
+               rep: StepReport) -> np.ndarray:
+        """Put joints past a stop on it, in place, at time ``t``; which are on one now.
+
+        Also keeps ``rep.peak``: the speed after the clamp, and a free joint's impact
+        speed, never a resting joint's push into its stop (it does not move).
+        """
+        assert self.stops is not None
+        lo, hi = self.stops
+        below, above = q < lo, q > hi
+        past = below | above
+        if past.any():
+            new = past & ~was_on  # a joint resting on its stop is not hitting it again
+            if new.any():
+                for j in np.flatnonzero(new):
+                    speed = float(abs(v[j]))
+                    rep.impacts.append((t, int(j), speed, -1 if below[j] else 1))
+                    rep.peak[j] = max(rep.peak[j], speed)
+            q[below], q[above] = lo[below], hi[above]
+            # past the stop means moving into it (semi-implicit Euler: q moved by h * v)
+            v[past] = 0.0
+        np.maximum(rep.peak, np.abs(v), out=rep.peak)
+        return self._side(q, v) != 0
+
+
+def _impact(t: float, j: int, speed: float, side: int) -> dict[str, object]:
+    return {"time": round(t, 6), "joint": JOINTS[j], "speed": round(speed, 6),
+            "stop": "lower" if side < 0 else "upper"}
+
+
+class ArmCore:
+    """The arm without ROS: plant, command hold, cycle order and the arm's record.
+
+    Times are the arm's clock [s]: 0 at the start of the loop, the cycles at multiples
+    of the period; ``started_wall`` in the record maps them onto stamps.
+    """
+
+    def __init__(self, rate: float, variant: str = "project", cycle: str = "immediate",
+                 hard_stops: bool = False, limp: bool = False,
+                 start: Sequence[float] | None = None) -> None:
+        if cycle not in CYCLES:
+            raise ValueError(f"cycle must be one of {CYCLES}, not {cycle!r}")
+        plant, default_start = VARIANTS[variant]
+        self.variant, self.rate, self.cycle_mode = variant, rate, cycle
+        self.limp, self.hard_stops = limp, hard_stops
+        self.period = 1.0 / rate
+        self.start = [float(x) for x in (default_start if start is None else start)]
+        stops = (STOP_LOWER, STOP_UPPER) if hard_stops else None
+        if len(self.start) != 4 or not all(map(math.isfinite, self.start)):
+            raise ValueError(f"start needs 4 finite values, not {self.start}")
+        if stops is not None and (np.any(np.array(self.start) < stops[0])
+                                  or np.any(np.array(self.start) > stops[1])):
+            raise ValueError(f"start {self.start} is beyond the hard stops "
+                             f"{stops[0].tolist()}..{stops[1].tolist()}")
+        self.arm = StoppedPlant(plant, self.period, stops)
+        self.arm.reset(self.start)
+        self.cmd = np.zeros(4)
+        self.cmd_seq = 0  # valid commands so far; the one held is number cmd_seq
+        self.published = 0  # states published; the newest is number published - 1
+        self.started_wall = time.time()
+        # the record
+        self.received = self.non_finite = self.wrong_length = 0
+        self.first_command: float | None = None
+        self.last_command: dict[str, Any] | None = None
+        self.peak_all = np.zeros(4)
+        self.peak_cmd = np.zeros(4)
+        self.strikes: list[dict[str, object]] = []
+        self.strike_count = 0
+        self.max_strike = 0.0
+        self.before: list[dict[str, object]] = []
+        self.contact_time = 0.0
+        self.now = 0.0
+        self.max_late = 0.0  # s: the latest a cycle ran after its time (main's loop)
+        self.end = ""  # why the loop ended: seconds, shutdown (SIGINT/SIGTERM), SIGINT
+
+    def command(self, data: Sequence[float], now: float) -> None:
+        """A message on /effort_controller/commands at ``now``: held if valid, else counted
+        and ignored (as the JointGroupEffortController drops a wrong-length one)."""
+        self.received += 1
+        a = np.asarray(data, dtype=np.float64)
+        if a.shape != (4,):
+            self.wrong_length += 1
+            return
+        if not np.all(np.isfinite(a)):
+            self.non_finite += 1
+            return
+        self.cmd = a
+        self.cmd_seq += 1
+        if self.first_command is None:
+            self.first_command = now
+        self.last_command = {"effort": a.tolist(), "time": now,
+                             "answers_state": self.published - 1,
+                             "first_state_affected": None, "seq": self.cmd_seq}
+
+    def cycle(self, now: float,
+              publish: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None]) -> None:
+        """One period at ``now`` [s]: ``publish(index, q, v, effort)`` the state, and step.
+
+        ``immediate``: step over the period ending now with the newest command, then read.
+        ``ruw``: take the newest command, read and publish, then step over the period
+        starting now with that command, as ros2_control's read-update-write loop does.
+        """
+        self.now = now
+        if self.cycle_mode == "ruw":
+            cmd, seq = self.cmd, self.cmd_seq  # arrived before this read
+            index = self._read(publish)
+            self._advance(cmd, seq, now, index + 1)
+        else:
+            self._advance(self.cmd, self.cmd_seq, now - self.period, self.published)
+            self._read(publish)
+
+    def _read(self, publish: Callable[[int, np.ndarray, np.ndarray, np.ndarray], None]
+              ) -> int:
+        q, v = self.arm.measure()
+        index = self.published
+        publish(index, q, v, self.arm.last_effort)
+        self.published += 1
+        return index
+
+    def _advance(self, cmd: np.ndarray, seq: int, t0: float, affects: int) -> None:
+        """Step with ``cmd`` (command number ``seq``), which first shows in state
+        ``affects``."""
+        if seq == 0 and not self.limp:
+            return  # a servo in position mode, holding where it was left
+        since = self.first_command is not None
+        rep = self.arm.step(cmd, t0)
+        lc = self.last_command
+        if lc is not None and seq == lc["seq"] and lc["first_state_affected"] is None:
+            lc["first_state_affected"] = affects
+        self.peak_all = np.maximum(self.peak_all, rep.peak)
+        if since:
+            self.peak_cmd = np.maximum(self.peak_cmd, rep.peak)
+            self.contact_time += rep.contact_time
+        for t, j, speed, side in rep.impacts:
+            if speed <= STRIKE_SPEED:
+                continue
+            hit = _impact(t, j, speed, side)
+            if not since:  # falling onto a stop before any command: not the controller's
+                if len(self.before) < MAX_LISTED:
+                    self.before.append(hit)
+                continue
+            self.strike_count += 1
+            self.max_strike = max(self.max_strike, speed)
+            if len(self.strikes) < MAX_LISTED:
+                self.strikes.append(hit)
+
+    def record(self, final: bool = False) -> dict[str, Any]:
+        """The arm's record (JSON-ready). Times on the arm's clock [s], speeds [rad/s].
+
+        - the run: ``joints``, ``variant``, ``rate``, ``cycle``, ``limp``, ``hard_stops``,
+          ``start``, ``stops`` ({lower, upper} or null), ``strike_speed_threshold``,
+          ``started_wall`` (epoch s at the clock's 0), ``time`` (of the newest cycle),
+          ``final`` (written at exit), ``end`` (why: "seconds", "shutdown" for SIGINT or
+          SIGTERM, "SIGINT"; null until final), ``max_cycle_lateness`` [s],
+          ``states_published``;
+        - commands: ``first_command_time`` (null: none), ``commands_received`` (every
+          message), ``commands_valid``, ``non_finite_commands``, ``wrong_length_commands``,
+          ``bad_command`` (any of those two), ``last_command`` ({effort, time,
+          answers_state: the newest state published when it came, first_state_affected:
+          the first state it moved, null until applied} or null);
+        - what the arm went through: ``peak_velocity_since_command`` and
+          ``peak_velocity_overall`` ({per_joint, max, joint}); ``strikes`` (the first
+          ``MAX_LISTED`` of [{time, joint, speed, stop: lower|upper}], from the first
+          command on, faster than ``STRIKE_SPEED``), ``strike_count``, ``max_strike_speed``,
+          ``impacts_before_command`` (the same, before it: not strikes), ``contact_time``
+          (s on any stop since the first command), ``in_contact`` (per joint -1/0/+1 now),
+          ``q`` and ``v`` (the true state now).
+        """
+        lc = None
+        if self.last_command is not None:
+            lc = {k: v for k, v in self.last_command.items() if k != "seq"}
+
+        def peaks(p: np.ndarray) -> dict[str, object]:
+            return {"per_joint": [round(float(x), 6) for x in p],
+                    "max": round(float(p.max()), 6), "joint": JOINTS[int(p.argmax())]}
+
+        return {
+            "joints": JOINTS, "variant": self.variant, "rate": self.rate,
+            "cycle": self.cycle_mode, "limp": self.limp, "hard_stops": self.hard_stops,
+            "start": self.start,
+            "stops": ({"lower": STOP_LOWER.tolist(), "upper": STOP_UPPER.tolist()}
+                      if self.hard_stops else None),
+            "strike_speed_threshold": STRIKE_SPEED,
+            "started_wall": self.started_wall, "time": round(self.now, 6), "final": final,
+            "end": self.end if final else None,
+            "max_cycle_lateness": round(self.max_late, 6),
+            "states_published": self.published,
+            "first_command_time": self.first_command,
+            "commands_received": self.received,
+            "commands_valid": self.cmd_seq,
+            "non_finite_commands": self.non_finite,
+            "wrong_length_commands": self.wrong_length,
+            "bad_command": bool(self.non_finite or self.wrong_length),
+            "last_command": lc,
+            "peak_velocity_since_command": peaks(self.peak_cmd),
+            "peak_velocity_overall": peaks(self.peak_all),
+            "strikes": self.strikes, "strike_count": self.strike_count,
+            "max_strike_speed": round(self.max_strike, 6),
+            "impacts_before_command": self.before,
+            "contact_time": round(self.contact_time, 6),
+            "in_contact": self.arm.contact().tolist(),
+            "q": self.arm.q.tolist(), "v": self.arm.v.tolist(),
+        }
+
+    def write(self, path: Path, final: bool = False) -> None:
+        """The record to ``path``, atomically (a reader never sees half a file)."""
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(json.dumps(self.record(final), indent=1))
+        os.replace(tmp, path)
 
 
 class StandInArm(Node):
     """The arm behind the two hardware topics."""
 
-    def __init__(self, rate: float, variant: str = "project") -> None:
+    def __init__(self, core: ArmCore, t0: float) -> None:
         super().__init__("standin_hardware")
-        plant, start = VARIANTS[variant]
-        cfg = validate_config({"plant": plant})
-        self.period = 1.0 / rate
-        self.plant = build_plant(cfg, build_model(cfg), self.period)
-        self.plant.reset(np.array(start), np.zeros(4))
+        self.core = core
+        self.period = core.period
+        self.t0 = t0  # perf_counter at the arm clock's 0
         self.order = [JOINTS.index(j) for j in PUBLISHED_ORDER]
-        self.cmd = np.zeros(4)
-        self.engaged = False  # servos hold their pose until the first effort command
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
         self.pub = self.create_publisher(JointState, "/joint_states", qos)
         self.create_subscription(Float64MultiArray, "/effort_controller/commands",
                                  self.on_command, qos)
 
     def on_command(self, msg: Float64MultiArray) -> None:
-        data = np.asarray(msg.data, dtype=np.float64)
-        if data.shape == (4,) and np.all(np.isfinite(data)):
-            self.cmd, self.engaged = data, True
+        self.core.command(msg.data, time.perf_counter() - self.t0)
 
-    def tick(self) -> None:
-        if self.engaged:  # before: a servo in position mode, holding where it was left
-            self.plant.step(self.cmd)
-        q, v = self.plant.measure()
+    def publish(self, index: int, q: np.ndarray, v: np.ndarray, effort: np.ndarray) -> None:
         msg = JointState()
+        # stamped when read: after the step (immediate), before it (ruw)
         msg.header.stamp = self.get_clock().now().to_msg()
         msg.name = PUBLISHED_ORDER
         msg.position = q[self.order].tolist()
         msg.velocity = v[self.order].tolist()
-        msg.effort = self.plant.last_effort[self.order].tolist()
+        msg.effort = effort[self.order].tolist()
         self.pub.publish(msg)
+
+    def tick(self, now: float) -> None:
+        self.core.cycle(now, self.publish)
+
+
+def _pose(text: str) -> list[float]:
+    vals = [float(x) for x in text.split(",")]
+    if len(vals) != 4:
+        raise argparse.ArgumentTypeError(f"4 comma-separated values, not {text!r}")
+    return vals
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rate", type=float, default=200.0)
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--variant", choices=sorted(VARIANTS), default="project")
+    ap.add_argument("--cycle", choices=CYCLES, default="immediate",
+                    help="ruw: ros2_control's read-update-write (one period more delay)")
+    ap.add_argument("--hard-stops", action="store_true",
+                    help=f"stops {STOP_MARGIN} rad beyond the URDF's joint limits")
+    ap.add_argument("--limp", action="store_true",
+                    help="zero torque before the first command, not a held pose")
+    ap.add_argument("--start", type=_pose, default=None, metavar="Q1,Q2,Q3,Q4",
+                    help="start pose [rad] (default: the variant's); --start=-0.5,... "
+                         "for a negative first value")
+    ap.add_argument("--record", type=Path, default=None, metavar="FILE",
+                    help="write the arm's record (JSON) here, every 0.5 s and at exit")
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
     a = ap.parse_args()
+    try:
+        core = ArmCore(a.rate, a.variant, a.cycle, a.hard_stops, a.limp, a.start)
+    except ValueError as exc:
+        ap.error(str(exc))
     rclpy.init()
-    node = StandInArm(a.rate, a.variant)
+    node = StandInArm(core, time.perf_counter())
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    if a.record is not None:
+        core.write(a.record)
     try:
-        t_next = time.perf_counter()
+        # the arm's clock starts with the loop (no callback runs before it spins)
+        t0 = node.t0 = time.perf_counter()
+        core.started_wall = time.time()
+        t_next = t0
         t_end = t_next + a.seconds
+        next_write = WRITE_EVERY
+        core.end = "shutdown"  # unless the loop runs out
         while rclpy.ok() and t_next < t_end:
             t_next += node.period
             while (rem := t_next - time.perf_counter()) > 0:
                 ex.spin_once(timeout_sec=rem)
-            node.tick()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+            now = t_next - t0
+            # the arm's own lateness: a starved stand-in would blur what the test judges
+            core.max_late = max(core.max_late, time.perf_counter() - t_next)
+            node.tick(now)
+            if a.record is not None and now >= next_write:
+                core.write(a.record)
+                next_write = now + WRITE_EVERY
+        else:
+            if t_next >= t_end:
+                core.end = "seconds"
+    except KeyboardInterrupt:
+        core.end = "SIGINT"
+    except ExternalShutdownException:
+        core.end = "shutdown"
     finally:
+        # rclpy's handlers turn SIGINT and SIGTERM into a shutdown, which ends up here
+        if a.record is not None:
+            core.write(a.record, final=True)
         node.destroy_node()
         rclpy.try_shutdown()
 

@@ -37,10 +37,13 @@ def test_envelope_abort_in_lockstep_equals_offline(tmp_path: Path,
     common = ["--config", PAPER, "--iterations", "2", "--duration", "0.5", "--no-report",
               *UNSTABLE]
     off = run_runner(["--mode", "offline", *common, "--out", str(tmp_path / "off")])
-    assert off.returncode == 0, off.stderr
+    # a run with an aborted trial never exits 0, and its last line is the first cause
+    assert off.returncode == 1, off.stderr
+    assert off.stderr.strip().splitlines()[-1].startswith("error: trial 1 aborted")
     res = run_runner(["--mode", "lockstep", "--processes", "composed", *common,
                       "--out", str(tmp_path / "ls"), "--no-record"], env=ros_graph)
-    assert res.returncode == 0, res.stdout + res.stderr
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "tracking error" in res.stderr.strip().splitlines()[-1]
     a, b = _trials(tmp_path / "off"), _trials(tmp_path / "ls")
     assert [t["status"] for t in b] == ["learning", "aborted", "aborted"]
     assert [t["status"] for t in a] == [t["status"] for t in b]
@@ -61,7 +64,8 @@ def test_envelope_abort_in_realtime_holds_the_arm(tmp_path: Path,
                       "--iterations", "1", "--duration", "2", "--out", str(out),
                       "--no-record", "--set", "safety.max_tracking_error=[4e-3,4e-3,4e-3,4e-3]"],
                      env=ros_graph)
-    assert res.returncode == 0, res.stdout + res.stderr  # an abort is not a failed run
+    assert res.returncode == 1, res.stdout + res.stderr  # an aborted trial: never exit 0
+    assert "aborted" in res.stderr.strip().splitlines()[-1]
     trials = _trials(out)
     assert [t["status"] for t in trials] == ["aborted", "aborted"]
     assert all(t["samples"] < 2000 for t in trials)

@@ -26,7 +26,8 @@ the last settled homing measured, and the hold's gains scaled by the ``s`` that 
 stable with ``safety.brake_delay`` of delay (:func:`ilc_ros.core.design.latency_budget`).
 The trip is reported (:class:`Trip`) and the manager stops the run. No command is sent
 before an admitted sample and the manager's first phase (the graph is up: a process still
-starting answers late), the first commands ramp in from zero, and an arm found at a limit
+starting answers late), the first commands ramp in from gravity at the pose, and an arm
+found at a limit
 before the first command is never commanded. :meth:`Mixer.final` is the command
 left for the arm to hold when the graph exits (a forwarding controller keeps it forever).
 
@@ -52,7 +53,12 @@ from ilc_ros.core.safety import LoopMonitor, Watchdog
 from ilc_ros.core.trajectory import ReferenceTable
 
 __all__ = ["Command", "Fault", "Trip", "Note", "Action", "Guard", "Mixer", "SOURCES",
-           "hardware_guard"]
+           "STOP_TIMEOUT", "build_mixer", "hardware_guard"]
+
+#: An arm below this speed on every joint for :data:`REST_TIME` is at rest [rad/s, s]: a
+#: run that stops keeps braking it until then (at most :data:`STOP_TIMEOUT`), so the command
+#: left for it to keep is a static one, not one frozen in the middle of a move.
+REST_SPEED, REST_TIME, STOP_TIMEOUT = 0.05, 0.2, 1.5
 
 #: The contributions, in the order of their index k.
 SOURCES = ("inverse_dynamics", "feedback", "learning")
@@ -185,6 +191,8 @@ class Mixer:
         self.engaged_at: float | None = None  # wall time of the first command [s]
         self.armed = guard is None  # hardware: commands only once the manager runs phases
         self.homing = False  # the phase prepared is a homing move
+        self.rest_since: float | None = None  # wall time since which the arm is still [s]
+        self.stopping: float | None = None  # when the run began to stop [s, monotonic]
         self.wall = 0.0  # the latest wall time an input came with [s]
 
     # -- the trial's events ------------------------------------------------------------
@@ -232,6 +240,8 @@ class Mixer:
         self.state = (ns, q, v)
         if self.guard is not None:
             self.wall = time_of(wall, now)
+            still = bool(np.all(np.abs(v) < REST_SPEED))
+            self.rest_since = (self.rest_since or self.wall) if still else None
             if self.braking is not None:
                 return self._emit(ns, self.brake_effort()) if ns > self.last_ns else []
             late = self.guard.monitor.state(ns, self.wall)  # (the offset learns from all)
@@ -334,6 +344,33 @@ class Mixer:
             tau = w * tau + (1.0 - w) * self.brake_from
         return np.asarray(np.clip(tau, -self.limit, self.limit))
 
+    def brake(self, cause: str) -> list[Action]:
+        """Brake the arm now for ``cause`` (the run is being stopped: Ctrl-C, a shutdown),
+        unless it is braked already or was never commanded."""
+        if self.guard is None or self.braking is not None or self.state is None \
+                or self.engaged_at is None:
+            return []
+        return [a for a in self._trip(cause) if not isinstance(a, Trip)]
+
+    def begin_stop(self, why: str, now: float) -> list[Action]:
+        """The run stops at ``now`` [s, monotonic]: an arm in motion is braked (:meth:`brake`)
+        until :meth:`may_finish`; one at rest keeps the hold, whose static part
+        (:meth:`final`) carries the error the hold's spring has taken up."""
+        self.stopping = now if self.stopping is None else self.stopping
+        return [] if self.at_rest() else self.brake(why)
+
+    def may_finish(self, now: float) -> bool:
+        """Stopping, and the arm at rest or :data:`STOP_TIMEOUT` s gone by."""
+        return self.stopping is not None and (self.at_rest()
+                                              or now - self.stopping > STOP_TIMEOUT)
+
+    def at_rest(self, speed: float = REST_SPEED, hold: float = REST_TIME) -> bool:
+        """Whether the arm has stayed below ``speed`` [rad/s] on every joint for ``hold`` [s]
+        (or was never commanded): then the command it is left with holds it still."""
+        if self.engaged_at is None:
+            return True
+        return self.rest_since is not None and self.wall - self.rest_since >= hold
+
     def final(self) -> FloatArray | None:
         """The command to leave the arm holding when the graph exits, (n,) [N·m], or None
         when the arm was never commanded (then nothing is sent).
@@ -388,8 +425,12 @@ class Mixer:
                 if self.braking is not None:
                     return []  # never engaged: an arm found at a fault is left alone
                 self.engaged_at = self.wall
-            if self.guard.engage_ramp > 0:
-                tau = tau * min(1.0, (self.wall - self.engaged_at) / self.guard.engage_ramp)
+            if self.guard.engage_ramp > 0 and (w := min(1.0, (self.wall - self.engaged_at)
+                                                       / self.guard.engage_ramp)) < 1.0:
+                # Gravity at the pose in full from the first command (an arm its servos or
+                # brakes held would drop), the rest ramped in from it.
+                g = self.gravity(self.state[1])
+                tau = g + w * (tau - g)
             if self.braking is None:
                 timing = self.guard.monitor.command(ns, self.wall)
         self.last_tau = tau
@@ -427,6 +468,20 @@ def hardware_guard(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable
     return Guard(LoopMonitor(budget.bound, s["stall"], window), model.lower, model.upper,
                  budget.brake_kp, budget.brake_kd, s["brake_ramp"], s["engage_ramp"],
                  list(cfg["robot"]["joints"])), budget.lines
+
+
+def build_mixer(cfg: dict[str, Any], model: RobotModel, hardware: bool,
+                names: Sequence[str] = SOURCES) -> tuple[Mixer, list[str]]:
+    """The mixer of ``cfg`` (``robot``, ``safety``; on ``hardware`` with its :class:`Guard`
+    along the trial's reference), and the lines that state the guard's budget."""
+    from ilc_ros.core.experiment import Experiment  # (it builds on the whole core)
+
+    s = cfg["safety"]
+    guard, lines = hardware_guard(cfg, model, Experiment(cfg, model=model).ref) \
+        if hardware else (None, [])
+    return Mixer(np.asarray(cfg["robot"]["effort_limit"]), np.asarray(s["hold_kp"]),
+                 np.asarray(s["hold_kd"]), model.gravity, float(s["watchdog_timeout"]),
+                 hold_off_trial=hardware, names=names, guard=guard), lines
 
 
 def time_of(wall: float | None, now: float) -> float:

@@ -7,6 +7,7 @@ same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import sys
@@ -186,6 +187,11 @@ class IlcNode(Node):
     def on_deadline(self) -> None:
         """Run the paced action due at :meth:`next_deadline`."""
 
+    def interrupted(self) -> bool:
+        """The process was interrupted (Ctrl-C, SIGTERM): True if this node needs to spin on
+        a moment before it finishes (it finishes itself then)."""
+        return False
+
     def finish(self, code: int) -> None:
         """Ask the spin loop to stop with exit code ``code``."""
         if self.exit_code is None:
@@ -317,6 +323,14 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
         code = 2
     except (KeyboardInterrupt, ExternalShutdownException):
         code = 0
+        # A node that must bring something to rest first (the effort mixer braking the
+        # arm) spins on, alone, for the moment that takes; a second Ctrl-C ends it.
+        if [n for n in nodes if n.interrupted()]:
+            for n in nodes:
+                if n.exit_code is None and not n.interrupted():
+                    n.finish(0)
+            with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
+                spin_nodes(nodes)
     finally:
         for node in nodes:
             if node.rejected:

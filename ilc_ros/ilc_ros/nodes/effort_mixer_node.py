@@ -21,10 +21,9 @@ from std_msgs.msg import Float64MultiArray, String
 
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import Experiment, build_model
+from ilc_ros.core.experiment import build_model
 from ilc_ros.core.joints import JointMap
-from ilc_ros.core.mixer import Action, Command, Fault, Guard, Mixer, Trip, hardware_guard
-from ilc_ros.core.model import RobotModel
+from ilc_ros.core.mixer import Action, Command, Fault, Trip, build_mixer
 from ilc_ros.core.trial import unmatched
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
@@ -44,11 +43,9 @@ class EffortMixerNode(IlcNode):
                                           "trial", "learning"], **kwargs)
         self.cfg["config_dir"] = str(Path.cwd())
         model = build_model(self.cfg)
-        s = self.cfg["safety"]
-        self.mixer = Mixer(np.asarray(self.cfg["robot"]["effort_limit"]),
-                           np.asarray(s["hold_kp"]), np.asarray(s["hold_kd"]), model.gravity,
-                           float(s["watchdog_timeout"]), hold_off_trial=self.mode == "hardware",
-                           names=SOURCES, guard=self.guard_of(model))
+        self.mixer, lines = build_mixer(self.cfg, model, self.mode == "hardware", SOURCES)
+        if lines:  # the loop's latency budget and the brake
+            self.get_logger().info("\n".join(lines))
         self.realtime = self.mode != "lockstep"
         self.jmap = JointMap(self.joints)
         self.guard = self.state_guard(model)
@@ -69,14 +66,6 @@ class EffortMixerNode(IlcNode):
             self.create_timer(0.002, lambda: self.act(self.mixer.check(time.monotonic())),
                               clock=Clock(clock_type=ClockType.STEADY_TIME))  # the watchdog
 
-    def guard_of(self, model: RobotModel) -> Guard | None:
-        """Hardware: the loop's latency budget and the brake, stated in the log."""
-        if self.mode != "hardware":
-            return None
-        guard, lines = hardware_guard(self.cfg, model, Experiment(self.cfg, model=model).ref)
-        self.get_logger().info("\n".join(lines))
-        return guard
-
     def on_event(self, msg: String) -> None:
         ev = parse_event(msg)
         if isinstance(ev, Start):
@@ -90,10 +79,22 @@ class EffortMixerNode(IlcNode):
             self.pending = ev.trial  # (a repeat is answered again: the answer was lost)
             self.try_ready()
         elif isinstance(ev, Shutdown):
+            self.interrupted("the run stops")
+
+    def interrupted(self, why: str = "interrupted") -> bool:
+        """The run stops: on hardware the arm is braked to rest first (Mixer.begin_stop), so
+        it is left a static command; True while that goes on."""
+        self.act(self.mixer.begin_stop(why, time.monotonic()))
+        self.try_finish()
+        return self.exit_code is None
+
+    def try_finish(self) -> None:
+        if self.mixer.may_finish(time.monotonic()):
             self.finish(0)
 
     def try_ready(self) -> None:
         """``ready`` once the contributions and the commands are connected (:func:`unmatched`)."""
+        self.try_finish()
         if self.pending is None:
             return
         links = [(t, sub.get_publisher_count(), 1) for t, sub in self.subs]
@@ -109,6 +110,7 @@ class EffortMixerNode(IlcNode):
         if (state := self.admit_state(self.guard, data)) is not None:
             ns, q, v = state
             self.act(self.mixer.sample(ns, q, v, time.monotonic(), time.time()))
+            self.try_finish()
 
     def on_contribution(self, k: int, data: bytes) -> None:
         try:
@@ -141,7 +143,8 @@ class EffortMixerNode(IlcNode):
         if self.mode == "hardware" and (tau := self.mixer.final()) is not None:
             for _ in range(3):  # three, in case one is dropped (rclpy's context is up still)
                 self.cmd_pub.publish(self.cmd.command(tau))
-            self.get_logger().info(f"final command {np.array2string(tau, precision=4)} N·m")
+            self.get_logger().info(f"final command {np.array2string(tau, precision=4)} N·m; "
+                                   f"loop latency {self.mixer.guard.monitor.figures()}")
         super().destroy_node()
 
 

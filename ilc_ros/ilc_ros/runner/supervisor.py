@@ -8,6 +8,7 @@ stops every process it started, once, on completion, Ctrl-C or any node's crash.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import signal
@@ -195,6 +196,20 @@ class Supervisor:
               file=sys.stderr, flush=True)
 
 
+def _final_command(cfg: dict[str, Any], out: Path, logs: Path, env: dict[str, str]) -> None:
+    """Hardware: when the mixer's log does not say it sent the arm's last command (it was
+    killed), send one (:mod:`ilc_ros.runner.safe_stop`)."""
+    from ilc_ros.runner.safe_stop import FINAL_LINE
+
+    for log in logs.glob("*.log"):
+        if FINAL_LINE in log.read_text(errors="replace"):
+            return
+    cfg_file = out / "logs" / "safe_stop_config.json"
+    cfg_file.write_text(json.dumps(cfg))
+    subprocess.run([sys.executable, "-m", "ilc_ros.runner.safe_stop", str(cfg_file)], env=env,
+                   timeout=30, check=False)
+
+
 def _recorder_available() -> bool:
     try:
         import ilc_ros.nodes.bag_recorder_node  # noqa: F401
@@ -253,6 +268,8 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
             return 130
         finally:
             sup.stop(grace)
+            if mode == "hardware" and cfg["hardware"]["interface"] == "effort":
+                _final_command(cfg, out, logs, env)
             cleanup_shm(started)
             if record:
                 finalize_bags(out)
