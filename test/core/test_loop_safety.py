@@ -86,14 +86,34 @@ def _sample(m: Mixer, i: int, q: FloatArray, v: FloatArray | None = None,
 
 def test_no_command_before_the_managers_first_phase_then_a_ramp_in() -> None:
     m = _guarded(engage=0.1)
-    q = np.array([0.2, -0.3])
-    assert [a for a in _sample(m, 0, q) if isinstance(a, Command)] == []
+    q, v = np.array([0.2, -0.3]), np.array([0.1, -0.2])
+    assert [a for a in _sample(m, 0, q, v) if isinstance(a, Command)] == []
     m.prepare(10**18)  # the manager runs: the idle hold may engage
-    first = [a for a in _sample(m, 1, q) if isinstance(a, Command)]
-    np.testing.assert_array_equal(first[0].tau, 0.0)  # ramped from zero
-    for i in range(2, 30):
-        cmds = [a for a in _sample(m, i, q) if isinstance(a, Command)]
-    np.testing.assert_allclose(cmds[-1].tau, _gravity(q))  # held in full: gravity, no error
+    first = [a for a in _sample(m, 1, q, v) if isinstance(a, Command)]
+    # gravity at the pose in full at once (a held arm would drop), the rest ramped in
+    np.testing.assert_allclose(first[0].tau, _gravity(q))
+    taus = [c.tau for i in range(2, 30) for c in _sample(m, i, q, v) if isinstance(c, Command)]
+    w = 0.005 / 0.1  # the second command, a period into the ramp
+    np.testing.assert_allclose(taus[0], _gravity(q) - w * KD * v)
+    np.testing.assert_allclose(taus[-1], _gravity(q) - KD * v)  # the hold, in full
+
+
+def test_a_graph_that_answers_too_few_samples_is_slow() -> None:
+    mon = LoopMonitor(bound=0.01, stall=0.1, window=8)
+    period, t = 0.005, 100.0
+    for i in range(10):  # a healthy loop: every sample answered 1 ms after it
+        ns = round((t + i * period) * 1e9)
+        mon.state(ns, t + i * period)
+        mon.command(ns, t + i * period + 0.001)
+        assert mon.unanswered(ns + round(period * 1e9), ns) is None
+    verdicts = []
+    for i in range(10, 40):  # one sample in three answered: the command in force ages
+        ns = round((t + i * period) * 1e9)
+        mon.state(ns, t + i * period)
+        verdicts.append(mon.unanswered(ns, ns - round(3 * period * 1e9)))
+    assert any(v is not None and v[0] == "slow" for v in verdicts), verdicts
+    v = mon.unanswered(round(101 * 1e9), round(100.85 * 1e9))
+    assert v is not None and v[0] == "stall" and "no command for 14" in v[1]
 
 
 def test_an_arm_found_at_its_limit_is_never_commanded() -> None:

@@ -144,8 +144,8 @@ def test_a_300_ms_freeze_mid_trial_aborts_it_and_the_arm_keeps_a_safe_command(
 
 def test_an_arm_collapsed_onto_its_stop_is_never_commanded(tmp_path: Path,
                                                            ros_graph: dict[str, str]) -> None:
-    """Limp before the first command, the project arm's forearm falls onto joint3's stop,
-    beyond the joint's limit: a fault named in one line, and no command at all."""
+    """Limp before the first command, the project arm falls onto a stop beyond the joint's
+    limit: a fault named in one line, and no command at all, not even a final one."""
     out = tmp_path / "run"
     with _arm(tmp_path, ros_graph, "--limp") as rec:
         time.sleep(1.5)  # it has fallen (0.7 s)
@@ -154,7 +154,8 @@ def test_an_arm_collapsed_onto_its_stop_is_never_commanded(tmp_path: Path,
     doc = _record(rec)
     assert code == 1, stdout + stderr
     last = stderr.strip().splitlines()[-1]
-    assert "joint3" in last and "rests at its stop" in last, stderr
+    assert re.search(r"joint\d at -?[\d.]+ rad, at or beyond its limit", last), stderr
+    assert "rests at its stop" in last, stderr
     assert doc["commands_received"] == 0 and doc["strike_count"] == 0
 
 
@@ -218,3 +219,23 @@ def test_the_calibration_refuses_a_host_capped_at_35_percent(tmp_path: Path,
     assert code == 1, stdout + stderr
     assert "this host cannot close the arm's loop" in stderr.strip().splitlines()[-1], stderr
     assert doc["commands_received"] == 0  # refused before the arm moved
+
+
+def test_a_graph_capped_at_60_percent_keeps_the_arm_safe(tmp_path: Path,
+                                                          ros_graph: dict[str, str]) -> None:
+    """The calibration may accept this host (the graph needs about a third of a core): then
+    the run either learns, or stops with the cause, and the arm is never endangered."""
+    from cpucap import cpu_cap
+
+    out = tmp_path / "run"
+    with cpu_cap(0.6) as cg, _arm(tmp_path, ros_graph, "--variant", "heavy") as rec:
+        code, stdout, stderr = _finish(_runner(out, ros_graph, "--iterations", "1",
+                                               "--duration", "4", preexec=cg.enter))
+    doc = _record(rec)
+    _assert_safe(doc)
+    assert code in (0, 1), stdout + stderr
+    if code == 1:
+        assert stderr.strip().splitlines()[-1].startswith("error: "), stderr
+    if doc["commands_received"]:
+        np.testing.assert_allclose(doc["last_command"]["effort"], _final_logged(out),
+                                   atol=2e-4)

@@ -238,6 +238,7 @@ class Mixer:
         """An admitted ``/joint_states`` sample (real time and hardware only) at ``now`` [s]
         (the monotonic clock; ``wall`` [s]: the wall clock the stamps are compared with)."""
         self.state = (ns, q, v)
+        out: list[Action] = []
         if self.guard is not None:
             self.wall = time_of(wall, now)
             still = bool(np.all(np.abs(v) < REST_SPEED))
@@ -248,7 +249,12 @@ class Mixer:
             if (cause := self._limits(q)) is not None:
                 return self._trip(cause)
             if late is not None and self.armed:
-                return self._timing(late, ns)
+                return self._timing(late, ns)  # a stale sample: never answered
+            if self.armed and self.engaged_at is not None and self.last_ns >= 0 and \
+                    (behind := self.guard.monitor.unanswered(ns, self.last_ns)) is not None:
+                out = self._timing(behind, ns)  # a fresh sample after missing answers
+                if self.braking is not None:
+                    return out
         in_trial = self.window[0] <= ns < self.window[1]
         if in_trial != self.in_window and self.holding is None:
             # The window opens or closes: the next idle hold begins where the arm is then.
@@ -258,15 +264,15 @@ class Mixer:
             self.in_window, self.hold_q = in_trial, None
             self.keep_last = self.keep_last and not in_trial
         if self.holding is not None or (self.hold_off_trial and not in_trial):
-            return self._emit(ns, self.hold_effort()) if ns > self.last_ns else []
+            return out + (self._emit(ns, self.hold_effort()) if ns > self.last_ns else [])
         if not in_trial or ns <= self.last_ns:
-            return []
+            return out
         # The sample now waits for every contributor that has not answered it yet (the
         # feedforward nodes usually have: they answer one sample ahead).
         slot = self.buf.get(ns)
         self.dog.arrived(now, [slot is not None and slot[k] is not None
                                for k in range(len(SOURCES))])
-        return self.check(now)
+        return out + self.check(now)
 
     def contribution(self, k: int, ns: int, tau: FloatArray, now: float,
                      wall: float | None = None) -> list[Action]:
@@ -322,10 +328,10 @@ class Mixer:
             - self.hold_kd * v
         return np.asarray(np.clip(tau, -self.limit, self.limit))
 
-    def _begin_hold(self, why: str) -> list[Action]:
+    def _begin_hold(self, why: str, emit: bool = True) -> list[Action]:
         self.holding, self.hold_q, self.keep_last = why, None, False
         out: list[Action] = [Note("error", f"holding the arm (PD plus gravity): {why}")]
-        if self.state is not None and self.state[0] > self.last_ns:
+        if emit and self.state is not None and self.state[0] > self.last_ns:
             out += self._emit(self.state[0], self.hold_effort())
         return out
 
@@ -391,6 +397,15 @@ class Mixer:
         tau = self.gravity(q) + self.hold_bias + self.hold_kp * (self.hold_q - q)
         return np.asarray(np.clip(tau, -self.limit, self.limit))
 
+    def final_text(self, tau: FloatArray | None) -> str:
+        """The log line of the final command ``tau`` (:meth:`final`), with the loop's
+        latency figures."""
+        if tau is None:
+            return "final command: none, the arm was never commanded"
+        figures = self.guard.monitor.figures() if self.guard is not None else {}
+        return (f"final command {np.array2string(tau, precision=4)} N·m; loop latency "
+                + ", ".join(f"{k} {v:.2f}" for k, v in figures.items()))
+
     def _limits(self, q: FloatArray) -> str | None:
         assert self.guard is not None
         g = self.guard
@@ -447,9 +462,11 @@ class Mixer:
         if kind == "slow":
             return self._trip(cause)
         if self.holding is None and not self.homing and self.window[0] <= ns < self.window[1]:
+            # The hold begins at the next fresh sample, not this stale one: a hold at where
+            # the arm was before the stall would yank it back at full stiffness.
             return [Trip(f"the loop stalled: {cause}", brake=False),
-                    *self._begin_hold(f"the loop stalled: {cause}")]
-        return []
+                    *self._begin_hold(f"the loop stalled: {cause}", emit=False)]
+        return []  # (a stale sample is never answered: the next fresh one is)
 
 
 def hardware_guard(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable

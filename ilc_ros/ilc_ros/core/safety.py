@@ -212,6 +212,7 @@ class LoopMonitor:
         self.recent = np.zeros(self.window)
         self.count = 0
         self.latencies = array("d")  # every command's, for the run's figures [s]
+        self.last_gap: float | None = None  # the least gap between two stamps [s]
 
     def _age(self, ns: int, wall: float) -> float:
         return wall - ns * 1e-9 - (self.offset or 0.0)
@@ -227,6 +228,8 @@ class LoopMonitor:
             self.offset = seen
         gap = 0.0 if self.last_stamp is None else (ns - self.last_stamp) * 1e-9
         self.last_stamp = ns if self.last_stamp is None else max(ns, self.last_stamp)
+        if gap > 0:  # the arm's period, as it samples: the least gap seen
+            self.last_gap = gap if self.last_gap is None else min(self.last_gap, gap)
         if gap > self.stall:
             return self._stalled("no sample of the arm for", gap)
         if (age := self._age(ns, wall)) > self.stall:
@@ -236,9 +239,13 @@ class LoopMonitor:
     def command(self, ns: int, wall: float) -> tuple[str, str] | None:
         """The command answering the sample stamped ``ns`` [ns] left at ``wall`` [s]."""
         lat = self._age(ns, wall)
-        self.latencies.append(lat)
         if lat > self.stall:
+            self.latencies.append(lat)
             return self._stalled("a command left its sample's time by", lat)
+        return self._push(lat)
+
+    def _push(self, lat: float) -> tuple[str, str] | None:
+        self.latencies.append(lat)
         self.recent[self.count % self.window] = lat
         self.count += 1
         if self.count >= self.window and (med := float(np.median(self.recent))) > self.bound:
@@ -246,6 +253,20 @@ class LoopMonitor:
                             f"{self.window}) above the {1e3 * self.bound:.2f} ms the PD loop "
                             "tolerates at this rate with margin")
         return None
+
+    def unanswered(self, ns: int, answered: int) -> tuple[str, str] | None:
+        """A sample stamped ``ns`` [ns] arrived while the command in force answers the one
+        stamped ``answered``: each sample left unanswered delays the loop by a period, on
+        top of the last command's latency (a graph that answers too few samples is as slow
+        for the arm as one that answers all of them late)."""
+        gap = (ns - answered) * 1e-9
+        if self.last_gap is None or gap <= 0 or gap < 1.5 * self.last_gap:
+            return None
+        behind = gap - self.last_gap
+        if behind > self.stall:
+            return self._stalled("no command for", behind)
+        lat = behind + (self.recent[(self.count - 1) % self.window] if self.count else 0.0)
+        return self._push(lat)
 
     def figures(self) -> dict[str, float]:
         """``latency_p50_ms``, ``latency_p99_ms``, ``latency_max_ms`` of every command."""

@@ -9,6 +9,7 @@ prints what the stats report.
 from __future__ import annotations
 
 import math
+import time
 from typing import Protocol
 
 import numpy as np
@@ -96,6 +97,7 @@ class TickStats:
         self.on_time = 0
         self.checked = 0
         self.skips: list[tuple[int, int]] = []
+        self.cpu0: tuple[float, float] | None = None  # (process CPU, wall) at the first sample
 
     def stamp(self, i: int) -> int:
         """Stamp [ns] of sample ``i``."""
@@ -109,6 +111,8 @@ class TickStats:
         """Sample stamped ``ns`` [ns] went out at ``wall`` [s]."""
         if (i := self.index(ns)) >= 0:
             self.pub_wall[i] = wall
+            if self.cpu0 is None:
+                self.cpu0 = (time.process_time(), time.perf_counter())
 
     def answer(self, ns: int, wall: float) -> None:
         """The command for sample ``ns`` [ns] arrived at ``wall`` [s] (the first counts)."""
@@ -156,7 +160,9 @@ class TickStats:
             sample published or skipped), ``skipped_samples``, ``stalls`` and
             ``longest_stalls`` (up to 10 ``[sample reached, samples skipped]``),
             ``stall_period_s`` (stalls of 10 ms or more recurring at a fixed period, see
-            :func:`stall_period`; None if they do not).
+            :func:`stall_period`; None if they do not), ``cpu_fraction`` (CPU time of the
+            whole process per second of wall time since the first sample: of a composed
+            graph, what the graph costs this host).
         """
         sent = ~np.isnan(self.pub_wall)
         if np.count_nonzero(sent) < 3:
@@ -173,7 +179,14 @@ class TickStats:
                 "skipped_samples": skipped, "stalls": len(self.skips),
                 "longest_stalls": [list(x) for x in
                                    sorted(self.skips, key=lambda x: -x[1])[:10]],
-                "stall_period_s": self.stall_period()}
+                "stall_period_s": self.stall_period(),
+                "cpu_fraction": self._cpu_fraction()}
+
+    def _cpu_fraction(self) -> float:
+        if self.cpu0 is None:
+            return -1.0
+        wall = time.perf_counter() - self.cpu0[1]
+        return (time.process_time() - self.cpu0[0]) / wall if wall > 0 else -1.0
 
     def stall_period(self) -> float | None:
         """:func:`stall_period` of this trial's stalls of :data:`PATTERN_MIN_STALL` or more."""

@@ -2,11 +2,10 @@
 
 Sums ``/ilc/effort/{inverse_dynamics,feedback,learning}`` answering the same
 ``/joint_states`` stamp and publishes exactly one ``/effort_controller/commands``
-(ros2_control's JointGroupEffortController input) per sample, plus (real time) the same
-command stamped on ``/ilc/effort/total``. In lockstep it waits for all three. In real time
-and on hardware a silent contributor or an ``abort`` holds the arm for the trial (PD plus
-gravity; a ``fault`` event); on hardware a loop not closed in time or a joint at its limit
-brakes it for the run (``fault``, ``brake: ...``). The rules are :class:`Mixer`'s.
+(a JointGroupEffortController's input) per sample, in real time stamped on
+``/ilc/effort/total`` too. In lockstep it waits for all three. A silent contributor or an
+``abort`` holds the arm for the trial (PD plus gravity; a ``fault``); on hardware a loop not
+closed in time or a joint at its limit brakes it for the run. The rules are :class:`Mixer`'s.
 """
 
 from __future__ import annotations
@@ -14,7 +13,6 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
@@ -82,8 +80,7 @@ class EffortMixerNode(IlcNode):
             self.interrupted("the run stops")
 
     def interrupted(self, why: str = "interrupted") -> bool:
-        """The run stops: on hardware the arm is braked to rest first (Mixer.begin_stop), so
-        it is left a static command; True while that goes on."""
+        """The run stops: a moving arm is braked to rest first (Mixer.begin_stop)."""
         self.act(self.mixer.begin_stop(why, time.monotonic()))
         self.try_finish()
         return self.exit_code is None
@@ -97,9 +94,9 @@ class EffortMixerNode(IlcNode):
         self.try_finish()
         if self.pending is None:
             return
-        links = [(t, sub.get_publisher_count(), 1) for t, sub in self.subs]
-        if missing := unmatched([*links, (topics.COMMANDS,
-                                          self.cmd_pub.get_subscription_count(), 1)]):
+        links = [(t, sub.get_publisher_count(), 1) for t, sub in self.subs] + \
+            [(topics.COMMANDS, self.cmd_pub.get_subscription_count(), 1)]
+        if missing := unmatched(links):
             self.get_logger().info(f"trial {self.pending}: waiting for {', '.join(missing)}",
                                    throttle_duration_sec=1.0)
             return
@@ -139,12 +136,12 @@ class EffortMixerNode(IlcNode):
                 (log.error if a.level == "error" else log.info)(a.text)
 
     def destroy_node(self) -> None:
-        """Leave the arm a command it may keep (see :meth:`Mixer.final`), then go."""
-        if self.mode == "hardware" and (tau := self.mixer.final()) is not None:
-            for _ in range(3):  # three, in case one is dropped (rclpy's context is up still)
-                self.cmd_pub.publish(self.cmd.command(tau))
-            self.get_logger().info(f"final command {np.array2string(tau, precision=4)} N·m; "
-                                   f"loop latency {self.mixer.guard.monitor.figures()}")
+        """Leave the arm a command it may keep (:meth:`Mixer.final`), then go."""
+        tau = self.mixer.final() if self.mode == "hardware" else None
+        for _ in range(0 if tau is None else 3):  # three, in case one is dropped
+            self.cmd_pub.publish(self.cmd.command(tau))
+        if self.mode == "hardware":
+            self.get_logger().info(self.mixer.final_text(tau))
         super().destroy_node()
 
 
