@@ -112,14 +112,20 @@ def _final_logged(out: Path) -> np.ndarray:
     return np.array([float(x) for x in m[-1].split()])
 
 
+def _into_trial_0(out: Path, ros_graph: dict[str, str]) -> subprocess.Popen[str]:
+    """A two-trial run, once it is a second into trial 0's eq. 33."""
+    proc = _runner(out, ros_graph, "--iterations", "1", "--duration", "4",
+                   "--set", "safety.calibration=0")
+    _wait_for(out, "trial 0: homing settled")
+    time.sleep(2.5)  # 1 s of start lead, the 0.5 s run-up, a second into eq. 33
+    return proc
+
+
 def test_a_300_ms_freeze_mid_trial_aborts_it_and_the_arm_keeps_a_safe_command(
         tmp_path: Path, ros_graph: dict[str, str]) -> None:
     out = tmp_path / "run"
     with _arm(tmp_path, ros_graph, "--variant", "heavy") as rec:
-        proc = _runner(out, ros_graph, "--iterations", "1", "--duration", "4",
-                       "--set", "safety.calibration=0")
-        _wait_for(out, "trial 0: homing settled")
-        time.sleep(2.5)  # 1 s of start lead, the 0.5 s run-up, a second into eq. 33
+        proc = _into_trial_0(out, ros_graph)
         pids = [pid for pid, cmd in processes_mentioning(str(out)) if "ilc_ros.composed" in cmd]
         assert pids
         for pid in pids:
@@ -163,10 +169,7 @@ def test_ctrl_c_mid_trial_leaves_the_arm_the_mixers_final_command(
         tmp_path: Path, ros_graph: dict[str, str]) -> None:
     out = tmp_path / "run"
     with _arm(tmp_path, ros_graph, "--variant", "heavy") as rec:
-        proc = _runner(out, ros_graph, "--iterations", "1", "--duration", "4",
-                       "--set", "safety.calibration=0")
-        _wait_for(out, "trial 0: homing settled")
-        time.sleep(2.5)
+        proc = _into_trial_0(out, ros_graph)
         os.killpg(proc.pid, signal.SIGINT)  # as a terminal's Ctrl-C: the whole group
         code, stdout, stderr = _finish(proc)
     doc = _record(rec)

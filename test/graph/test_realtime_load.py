@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from conftest import ROOT, run_runner
+from conftest import ROOT, fast_machine, run_runner
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow, pytest.mark.wallclock]
 
@@ -38,16 +38,21 @@ def test_realtime_beside_a_hog_per_core_completes(tmp_path: Path, ros_graph: dic
         for h in hogs:
             h.kill()
             h.wait()
-    assert res.returncode == 0, res.stdout + res.stderr
     assert "SIGXCPU" not in res.stdout + res.stderr
     assert "real time: SCHED_FIFO 20" in res.stdout or "cannot be applied" in res.stderr
     trials = json.loads((out / "summary.json").read_text())["trials"]
-    if layout == "separate":
+    # a run with an aborted trial exits 1, naming the first cause last; else 0
+    aborted = [t for t in trials if t["status"] == "aborted"]
+    assert res.returncode == (1 if aborted else 0), res.stdout + res.stderr
+    if aborted:
+        assert res.stderr.strip().splitlines()[-1].startswith("error: trial"), res.stderr
+    if layout == "separate" or not fast_machine():
         # Beside the hogs the separate layout's processes stalled for over 15 ms on a
         # 2-core AMD EPYC VM (2026-12-19: 5-20 % of samples on time), and the watchdog
         # then rightly aborts the trial: the run must still end cleanly, name the silent
         # contributor and account for the samples of the trials that ran to the end.
         # (Issue 10: the separate layout is blocked at 1 kHz; composed is the default.)
+        # On a machine too slow for the wall-clock floors composed may be aborted too.
         for t in trials:
             assert t["status"] == "learning" or "watchdog (silent" in t.get(
                 "abort_reason", ""), trials

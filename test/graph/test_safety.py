@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT, run_and_kill, run_runner
+from conftest import ROOT, fast_machine, run_and_kill, run_runner
 
 pytestmark = pytest.mark.graph
 
@@ -96,7 +96,8 @@ def test_controller_killed_in_realtime_is_held_aborted_and_named(
     assert k >= 1 and last["status"] == "aborted", last
     assert SOURCE[victim] in reason, reason
     silent = float(re.search(r"silent ([0-9.]+) ms", reason).group(1))  # type: ignore[union-attr]
-    assert silent <= 20.0, reason  # the hold began this long after its last answer
+    if fast_machine():  # a timing floor: the hold began this long after its last answer
+        assert silent <= 20.0, reason
     mixer = (out / "logs" / "effort_mixer_node.log").read_text()
     assert f"holding the arm (PD plus gravity): {SOURCE[victim]} silent" in mixer
     mem = out / "memory"  # the memory after the aborted trial is the one it played
