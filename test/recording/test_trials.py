@@ -15,7 +15,7 @@ from ilc_ros.recording.trials import (
     TrialBags,
     recorded_topics,
 )
-from ilc_ros.transport.protocol import Abort, End, Prepare, Ready, Recorded, Shutdown
+from ilc_ros.transport.protocol import Abort, End, Fault, Prepare, Ready, Recorded, Shutdown
 
 from ilc_ros import topics
 
@@ -27,7 +27,7 @@ class FakeBag:
 
     def __init__(self, path: Path, trial: int, fail: str = "") -> None:
         if fail == "open":
-            raise IlcError("disk full")
+            raise IlcError(f"no space left on device creating {path}")
         self.path, self.trial, self.fail = path, trial, fail
         self.counts: dict[str, int] = {}
         self.written: list[tuple[str, bytes, int, int]] = []
@@ -39,12 +39,12 @@ class FakeBag:
 
     def flush(self) -> None:
         if self.fail == "flush":
-            raise IlcError("pipe closed")
+            raise IlcError(f"no space left on device writing {self.path}")
         self.flushed = True
 
     def close(self) -> Path:
         if self.fail == "close":
-            raise IlcError("no space")
+            raise IlcError(f"no space left on device finishing {self.path}")
         self.closed = True
         return self.path
 
@@ -187,30 +187,70 @@ def test_shutdown_closes_the_open_bag() -> None:
     assert isinstance(rec, Recorded) and r.tb.writer is None
 
 
-def test_a_bag_that_cannot_open_fails_and_still_answers_for_the_trial() -> None:
+def _fault(k: int, why: str) -> Fault:
+    return Fault(k, source="bag_recorder", reason=why)
+
+
+def test_a_bag_that_cannot_open_stops_the_recording_in_place_of_ready() -> None:
     r = Recorder(fail={0: "open"})
     out = r.tb.event(prepare(0), 0.0)
-    assert out == [BagFailed("trial 0: cannot open its bag: disk full"),
-                   Ready(0, node="bag_recorder")]
-    assert r.tb.writer is None and r.tb.trial == 0
+    why = "recording stopped: no space left on device creating /run/bags/trial_0000 (trial 0)"
+    assert out == [BagFailed(why), _fault(0, why)]  # the manager waits for a ready now
+    assert r.tb.writer is None and r.tb.failed == why
+    assert r.tb.event(prepare(0), 1.0) == []  # a repeated prepare: nothing more
+    assert r.tb.event(prepare(1), 2.0) == [] and len(r.opened) == 0
 
 
-def test_a_bag_that_cannot_close_fails_without_recorded() -> None:
-    r = Recorder(fail={0: "close"})
+def test_a_bag_that_cannot_close_stops_the_recording_in_place_of_recorded() -> None:
+    r = Recorder(fail={1: "close"})
     r.tb.event(prepare(0), 0.0)
-    out = r.tb.event(prepare(1), 1.0)
-    assert out == [BagFailed("trial 0: cannot finish its bag: no space"),
-                   Ready(1, node="bag_recorder")]
-    assert r.tb.writer is r.opened[1]  # the next trial is recorded all the same
+    r.tb.event(prepare(1), 1.0)  # trial 0's bag closes fine
+    out = r.tb.event(prepare(2), 2.0)
+    why = ("recording stopped: no space left on device finishing /run/bags/trial_0001 "
+           "(trial 1); earlier trials' bags are intact")
+    assert out == [BagFailed(why), _fault(1, why)]
+    assert r.opened[0].closed and len(r.opened) == 2  # no bag for trial 2
 
 
-def test_a_failed_flush_fails_the_bag() -> None:
+def test_a_failed_write_is_told_once_when_its_trial_has_ended() -> None:
+    """The trial runs on unrecorded: a fault while it runs would abort it, and a resumed
+    run could not give the unbroken run's figures."""
     r = Recorder(fail={0: "flush"})
     r.tb.event(prepare(0), 0.0)
     out = r.tb.take([(1, topics.COMMANDS, b"c")], 99, 0.0)
-    assert out == [BagFailed("trial 0: pipe closed")] and r.tb.writer is None
-    assert r.tb.take([(2, topics.COMMANDS, b"c")], 99, 0.0) == []  # no bag: dropped
-    assert r.tb.dropped == 1
+    why = "recording stopped: no space left on device writing /run/bags/trial_0000 (trial 0)"
+    assert out == [BagFailed(why)] and r.tb.writer is None
+    assert r.tb.take([(2, topics.COMMANDS, b"c")], 99, 0.0) == []  # stopped: dropped
+    assert r.tb.event(Abort(0, reason="x"), 0.5) == []
+    assert r.tb.event(End(0, status="ok"), 1.0) == [_fault(0, why)]
+    assert r.tb.event(End(0, status="learning", resend=True), 4.0) == []  # once
+    assert r.tb.due(20.0) == [] and r.tb.event(Shutdown(), 21.0) == []
+
+
+def test_a_failure_after_the_end_is_told_at_once() -> None:
+    r = Recorder(fail={0: "flush"})
+    r.tb.event(prepare(0), 0.0)
+    r.tb.event(End(0, status="ok"), 1.0)
+    (failed, fault) = r.tb.take([(1, topics.FEEDFORWARD_NEXT, b"u")], 99, 1.1)
+    assert isinstance(failed, BagFailed) and fault == _fault(0, failed.why)
+
+
+def test_no_fault_to_a_manager_that_does_not_wait() -> None:
+    r = Recorder(fail={0: "flush"})
+    r.tb.waited = False
+    r.tb.event(prepare(0), 0.0)
+    (failed,) = r.tb.take([(1, topics.COMMANDS, b"c")], 99, 0.0)
+    assert isinstance(failed, BagFailed)
+    assert r.tb.event(End(0, status="ok"), 1.0) == []
+
+
+def test_an_error_from_outside_the_policy_stops_it_too() -> None:
+    r = Recorder()
+    r.tb.event(prepare(0), 0.0)
+    (failed,) = r.tb.stop("the bag writer process is gone (exit code -9): EOFError")
+    assert failed.why == ("recording stopped: the bag writer process is gone (exit code -9): "
+                          "EOFError (trial 0)")
+    assert r.tb.stop("again") == []  # one line, once
 
 
 def test_awaited_publishers_leave_out_what_comes_after_the_start() -> None:

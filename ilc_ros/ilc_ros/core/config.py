@@ -156,7 +156,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "limit_margin": Key("float", 0.01, "abort the trial this close to a joint limit "
                             "[rad]", lo=0.0),
         "max_latency": Key("float", 0.0, "hardware: state-to-command latency the loop may "
-                           "keep (median over 0.5 s) before the brake takes over; 0 derives "
+                           "keep (median over 1 s) before the brake takes over; 0 derives "
                            "it from the design check: 0.8 of what the PD and hold loops "
                            "tolerate beyond design.delay and one controller cycle [s]",
                            lo=0.0),

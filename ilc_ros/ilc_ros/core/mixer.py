@@ -48,12 +48,12 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
 from ilc_ros.core.errors import IlcError
+from ilc_ros.core.guard import Guard, hardware_guard
 from ilc_ros.core.model import RobotModel
-from ilc_ros.core.safety import LoopMonitor, Watchdog
-from ilc_ros.core.trajectory import ReferenceTable
+from ilc_ros.core.safety import Watchdog
 
 __all__ = ["Command", "Fault", "Trip", "Note", "Action", "Guard", "Mixer", "SOURCES",
-           "STOP_TIMEOUT", "build_mixer", "hardware_guard"]
+           "STOP_TIMEOUT", "build_mixer"]
 
 #: An arm below this speed on every joint for :data:`REST_TIME` is at rest [rad/s, s]: a
 #: run that stops keeps braking it until then (at most :data:`STOP_TIMEOUT`), so the command
@@ -104,36 +104,6 @@ class Trip:
 
 
 Action = Command | Fault | Trip | Note
-
-
-@dataclass(frozen=True)
-class Guard:
-    """What the mixer guards on hardware (see the module's notes).
-
-    Parameters
-    ----------
-    monitor : LoopMonitor
-        Times every sample and command.
-    lower, upper : (n,) ndarray [rad]
-        Joint limits: a position at or beyond one brakes the arm.
-    brake_kp : (n,) ndarray [N·m/rad]
-    brake_kd : (n,) ndarray [N·m·s/rad]
-        The brake's soft PD.
-    brake_ramp, engage_ramp : float [s]
-        The brake ramps in from the last command over ``brake_ramp``; the first commands
-        from zero over ``engage_ramp``.
-    joints : sequence of str
-        Names for the messages.
-    """
-
-    monitor: LoopMonitor
-    lower: FloatArray
-    upper: FloatArray
-    brake_kp: FloatArray
-    brake_kd: FloatArray
-    brake_ramp: float
-    engage_ramp: float
-    joints: Sequence[str]
 
 
 class Mixer:
@@ -467,24 +437,6 @@ class Mixer:
             return [Trip(f"the loop stalled: {cause}", brake=False),
                     *self._begin_hold(f"the loop stalled: {cause}", emit=False)]
         return []  # (a stale sample is never answered: the next fresh one is)
-
-
-def hardware_guard(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable
-                   ) -> tuple[Guard, list[str]]:
-    """The :class:`Guard` of a hardware run of ``cfg`` along ``ref``, and the lines that
-    state its latency budget and brake (:func:`ilc_ros.core.design.latency_budget`)."""
-    from ilc_ros.core.design import latency_budget  # (the design check needs scipy)
-
-    s = cfg["safety"]
-    budget = latency_budget(cfg, model, ref)
-    # The median over half a second: instability needs the delay sustained over several of
-    # the loop's oscillations (130 ms at these gains), while the nodes' work as a phase is
-    # prepared delays 150-200 ms of samples by 8-11 ms once (measured on this composed
-    # graph at 200 Hz, the arm at rest in the hold).
-    window = max(8, round(0.5 * float(cfg["trial"]["rate"])))
-    return Guard(LoopMonitor(budget.bound, s["stall"], window), model.lower, model.upper,
-                 budget.brake_kp, budget.brake_kd, s["brake_ramp"], s["engage_ramp"],
-                 list(cfg["robot"]["joints"])), budget.lines
 
 
 def build_mixer(cfg: dict[str, Any], model: RobotModel, hardware: bool,

@@ -163,6 +163,9 @@ class Sequencer:
         elif isinstance(ev, evt.Fault) and (ev.reason or "").startswith(BRAKED) \
                 and s is not State.DONE:
             self._braked(ev.reason or "")
+        elif isinstance(ev, evt.Fault) and ev.source == "bag_recorder" and self.wait_recorder \
+                and s is not State.DONE and s is not State.CLOSING:
+            self._fail(ev.reason or "the recorder stopped")  # its line names the cause
         elif isinstance(ev, evt.Abort | evt.Fault) and ev.source and s is State.RUNNING \
                 and not self.hw.homing and self.abort_reason is None \
                 and (isinstance(ev, evt.Fault) or ev.trial == k):

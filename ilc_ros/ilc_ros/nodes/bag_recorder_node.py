@@ -13,11 +13,15 @@ for an EventsExecutor callback), in the order the middleware received it. That i
 lets the recorder share the composed graph's one thread (measured: see docs/benchmarks.md).
 In the composed layout, the topics the process serves itself reach the recorder in
 process (:mod:`ilc_ros.nodes._local`): a list append each, and no DDS reader.
+
+An error of the bag writing (a full disk) stops the recording, never this process: it may
+hold the arm's controllers (:mod:`ilc_ros.recording.trials`); exit code 1 at shutdown.
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,10 +35,12 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros import topics
 from ilc_ros.core.config import SCHEMA
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.trial import trial_samples
 from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run, untaken
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
+from ilc_ros.recording.reserve import reserve_size
 from ilc_ros.recording.trials import BagFailed, Outcome, TrialBags, recorded_topics
 from ilc_ros.transport.protocol import Ready, Shutdown, parse_event
 
@@ -57,6 +63,7 @@ class BagRecorderNode(IlcNode):
             description="run directory; bags go to its bags/ (required)")).value
         if not out:
             raise IlcConfigError("manager.out_dir", out, "a run directory is required")
+        waited = bool(self.declare_parameter("manager.wait_recorder", False).value)
         bags = Path(str(out)) / "bags"
         bags.mkdir(parents=True, exist_ok=True)
         self.config_yaml = yaml.safe_dump(self.cfg, sort_keys=False)
@@ -66,7 +73,7 @@ class BagRecorderNode(IlcNode):
         self.latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
         self.worker = BagWriterProcess()  # writes the bags, on the other core
         self.bags = TrialBags(bags, self.recorded, self.mode == "lockstep", self.open_bag,
-                              self.get_name())
+                              self.get_name(), waited)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         # Never added to an executor: drain() takes its messages (see the module notes).
         self.tap = Node(f"{self.get_name()}_tap", context=self.context)
@@ -88,47 +95,53 @@ class BagRecorderNode(IlcNode):
         self.steady_timer(DRAIN_PERIOD[self.mode if bus is not None else "lockstep"], self.tick)
 
     def open_bag(self, path: Path, trial: int) -> OffloadedBag:
+        reserve = reserve_size(trial_samples(self.cfg)[0], len(self.joints))  # reserve.py
         return OffloadedBag(self.worker, path, self.recorded, self.config_yaml,
-                            latched=self.latched, trial=trial)
+                            latched=self.latched, trial=trial, reserve=reserve)
 
     def destroy_node(self) -> None:
         self.tap.destroy_node()
         self.worker.stop()  # a bag still open stays unfinished: the runner recovers it
         super().destroy_node()
 
-    def drain(self) -> None:
+    def drain(self) -> list[Outcome]:
         """Take every queued recorded message and write it, in the order received."""
         got, self.local = self.local, []
         for topic, sub in self.taps:
             take, ty = sub.handle.take_message, sub.msg_type
             while (item := take(ty, True)) is not None:
                 got.append((int(item[1].get("received_timestamp") or 0), topic, item[0]))
-        if got:
-            self.emit(self.bags.take(got, time.time_ns(), time.monotonic()))
+        return self.bags.take(got, time.time_ns(), time.monotonic()) if got else []
 
     def on_event(self, msg: String) -> None:
-        self.drain()  # what came before this event belongs to the bag open now
         ev = parse_event(msg)
-        self.emit(self.bags.event(ev, time.monotonic()))
+        # what came before this event belongs to the bag open now
+        self.safely(lambda: [*self.drain(), *self.bags.event(ev, time.monotonic())])
         if isinstance(ev, Shutdown):
-            self.finish(0)
+            self.finish(0 if self.bags.failed is None else 1)
+
+    def tick(self) -> None:
+        self.safely(lambda: [*self.drain(), *self.bags.due(time.monotonic())])
+
+    def safely(self, step: Callable[[], list[Outcome]]) -> None:
+        """A step of the policy, its outcomes carried out; an error stops the recording."""
+        try:
+            outcomes = step()
+        except (IlcError, OSError) as exc:
+            outcomes = self.bags.stop(str(exc))
+        self.emit(outcomes)
 
     def emit(self, outcomes: list[Outcome]) -> None:
-        """Publish what the policy asks for; a bag that failed is fatal."""
+        """Publish what the policy asks for; a failure is logged, as one line, once."""
         for o in outcomes:
             if isinstance(o, BagFailed):
-                self.get_logger().fatal(o.why)
-                self.finish(1)
+                self.get_logger().error(o.why)
             elif isinstance(o, Ready) and (missing := [
                     t for t in self.bags.awaited if self.count_publishers(t) == 0]):
                 self.get_logger().info(f"waiting for publishers of {missing}",
                                        throttle_duration_sec=2.0)
             else:
                 self.events.publish(o.to_msg())
-
-    def tick(self) -> None:
-        self.drain()
-        self.emit(self.bags.due(time.monotonic()))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -19,9 +19,11 @@ from ilc_ros import __version__
 from ilc_ros.recording.layout import (
     ROS2_METADATA,
     BagError,
+    BagWriteError,
     TopicSpec,
     dump_yaml,
     metadata_doc,
+    os_error_text,
 )
 
 __all__ = ["BagFile"]
@@ -77,8 +79,10 @@ class BagFile:
         self.chunk_seconds = float(chunk_seconds)
         try:
             fd = os.open(mcap_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-        except OSError as exc:
+        except FileExistsError as exc:
             raise BagError(f"cannot create {mcap_path}: {exc}") from exc
+        except OSError as exc:  # (a full disk refuses the file's entry too)
+            raise BagWriteError(f"{os_error_text(exc)} creating {mcap_path}") from exc
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             self.out = _RawFile(fd)

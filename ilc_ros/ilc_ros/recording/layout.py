@@ -7,6 +7,7 @@ A trial bag is a directory ``trial_XXXX/`` with ``metadata.yaml`` (rosbag2 Jazzy
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,8 +21,8 @@ from ilc_ros.core.errors import IlcError
 from ilc_ros.summary import atomic_write_bytes
 
 __all__ = [
-    "BagError", "BagStatus", "TopicSpec", "mcap_file", "mcap_file_name", "metadata_doc",
-    "dump_yaml", "write_marker",
+    "BagError", "BagWriteError", "BagStatus", "TopicSpec", "mcap_file", "mcap_file_name",
+    "metadata_doc", "dump_yaml", "write_marker", "os_error_text",
     "CONFIG_METADATA", "CONFIG_ATTACHMENT", "BAG_METADATA", "RECOVERY_METADATA",
     "INCOMPLETE_MARKER", "METADATA_FILE", "DEFAULT_CHUNK_SIZE", "DEFAULT_CHUNK_SECONDS",
     "ROS2_METADATA",
@@ -52,6 +53,20 @@ BagStatus = Literal["complete", "incomplete", "interrupted", "writing", "missing
 
 class BagError(IlcError, RuntimeError):
     """A bag cannot be written, is not a trial bag, or is damaged or inconsistent."""
+
+
+class BagWriteError(BagError):
+    """The file system refused a bag's write (no space left, quota, I/O error).
+
+    Its message is one line naming the cause, what was being done and the bag, e.g.
+    ``no space left on device writing /run/bags/trial_0003``.
+    """
+
+
+def os_error_text(exc: OSError) -> str:
+    """``exc`` as the lower-case phrase a log line can carry (``no space left on device``)."""
+    text = os.strerror(exc.errno) if exc.errno else str(exc)
+    return text[:1].lower() + text[1:]
 
 
 @dataclass(frozen=True)

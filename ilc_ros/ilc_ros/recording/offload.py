@@ -8,6 +8,14 @@ the bag writing (about 6 µs a message, measured) off the graph's one thread.
 Crash safety is the writer's own: if the recorder dies, the child reads end-of-file,
 writes the chunk it holds and exits without finishing the bag, which the runner then
 recovers and marks incomplete, as for a recorder killed while writing itself.
+
+A write the disk refuses (:class:`~ilc_ros.recording.layout.BagWriteError`: no space, a
+quota, an I/O error) ends the bag in the child: it gives up its disk reserve
+(:mod:`~ilc_ros.recording.reserve`), seals the bag in place (readable up to its last
+complete chunk, marked ``INCOMPLETE``) and sends the recorder one line saying why,
+unasked, at once; the writes after it are dropped. The recorder raises that line as a
+:class:`BagError` at its next hand-over (:meth:`BagWriterProcess.send`). Nothing in the
+child ends in a traceback: its errors are answers.
 """
 
 from __future__ import annotations
@@ -22,7 +30,8 @@ from pathlib import Path
 from typing import Any
 
 from ilc_ros.realtime import drop_priority
-from ilc_ros.recording.layout import BagError
+from ilc_ros.recording.layout import BagError, BagWriteError, os_error_text
+from ilc_ros.recording.reserve import RESERVE_FILE, DiskReserve
 from ilc_ros.recording.writer import TrialBagWriter
 
 __all__ = ["BagWriterProcess", "OffloadedBag"]
@@ -45,28 +54,59 @@ class BagWriterProcess:
         os.close(from_child_w)
         self.out = Connection(to_child_w, readable=False)
         self.inp = Connection(from_child_r, writable=False)
+        #: the child's report that the open bag's writing stopped, once it came
+        self.failure: str | None = None
 
     def call(self, *request: Any) -> Any:
         """Send ``request`` and return the child's answer; raises :class:`BagError`."""
         try:
             self.out.send(request)
-            if not self.inp.poll(REPLY_TIMEOUT):
-                raise BagError(f"the bag writer process did not answer {request[0]!r} "
-                               f"within {REPLY_TIMEOUT:g} s")
-            status, value = self.inp.recv()
+            while True:  # a failure report may come before the answer
+                if not self.inp.poll(REPLY_TIMEOUT):
+                    raise BagError(f"the bag writer process did not answer {request[0]!r} "
+                                   f"within {REPLY_TIMEOUT:g} s")
+                status, value = self.inp.recv()
+                if status != "failed":
+                    break
+                self.failure = str(value)
         except (OSError, EOFError) as exc:
-            raise BagError(f"the bag writer process is gone (exit code "
-                           f"{self.proc.poll()}): {exc}") from exc
+            raise self._gone(exc) from exc
         if status != "ok":
             raise BagError(str(value))
+        if request[0] == "open":
+            self.failure = None  # a new bag
         return value
 
     def send(self, *request: Any) -> None:
-        """Send ``request`` without waiting (batches of messages)."""
+        """Send ``request`` without waiting (batches of messages).
+
+        Raises
+        ------
+        BagError
+            The child reported that the open bag's writing stopped (its one line), or
+            it is gone.
+        """
+        self.check()
         try:
             self.out.send(request)
         except OSError as exc:
-            raise BagError(f"the bag writer process is gone: {exc}") from exc
+            raise self._gone(exc) from exc
+
+    def check(self) -> None:
+        """Raise the child's failure report, if one came (a poll: no wait)."""
+        try:
+            while self.failure is None and self.inp.poll(0):
+                status, value = self.inp.recv()
+                if status == "failed":  # (the only message that comes unasked)
+                    self.failure = str(value)
+        except (OSError, EOFError) as exc:
+            raise self._gone(exc) from exc
+        if self.failure is not None:
+            raise BagError(self.failure)
+
+    def _gone(self, exc: BaseException) -> BagError:
+        return BagError(f"the bag writer process is gone (exit code {self.proc.poll()}): "
+                        f"{str(exc) or type(exc).__name__}")
 
     def stop(self) -> None:
         """Let the child finish what it holds and exit."""
@@ -89,12 +129,14 @@ class OffloadedBag:
 
     def __init__(self, worker: BagWriterProcess, path: Path, topics: Mapping[str, str],
                  config_yaml: str, latched: Collection[str] = (),
-                 trial: int | None = None) -> None:
+                 trial: int | None = None, reserve: int = 0) -> None:
         self.worker = worker
         self.path = Path(path)
         self.counts: dict[str, int] = {}
         self._queue: list[tuple[str, bytes, int, int]] = []
-        worker.call("open", str(path), dict(topics), config_yaml, list(latched), trial)
+        # reserve: bytes the child holds back beside the bag (reserve.py), from the first
+        worker.call("open", str(path), dict(topics), config_yaml, list(latched), trial,
+                    reserve)
 
     def write(self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int) -> None:
         """Queue one serialized message (see :meth:`TrialBagWriter.write`)."""
@@ -114,42 +156,108 @@ class OffloadedBag:
         return self.path
 
 
-def _serve(inp: Connection, out: Connection) -> None:
-    writer: TrialBagWriter | None = None
-    error: str | None = None  # the first failed write, reported at close
-    while True:
+class _Server:
+    """The child's side: one bag at a time, the disk reserve, a failure told once.
+
+    Parameters
+    ----------
+    out : Connection
+        Answers and the failure report go here.
+    """
+
+    def __init__(self, out: Connection) -> None:
+        self.out = out
+        self.writer: TrialBagWriter | None = None
+        self.reserve: DiskReserve | None = None
+        self.failure: str | None = None  #: why the open bag stopped; its writes are dropped
+
+    def serve(self, inp: Connection) -> None:
+        """Answer requests until the recorder closes the pipe (or dies)."""
+        while True:
+            try:
+                op, *args = inp.recv()
+            except EOFError:
+                self.end()
+                return
+            if op == "write":
+                self.write(args[0])
+                continue
+            try:
+                self.tell("ok", self.answer(op, args))
+            except (BagError, OSError, ValueError, TypeError) as exc:
+                self.tell("error", str(exc))
+
+    def tell(self, status: str, value: Any) -> None:
         try:
-            op, *args = inp.recv()
-        except EOFError:
-            if writer is not None:  # the recorder died: keep what arrived, recoverably
-                writer.flush()
+            self.out.send((status, value))
+        except OSError:
+            pass  # the recorder is gone: end-of-file comes next
+
+    def answer(self, op: str, args: list[Any]) -> Any:
+        if op == "open":
+            return self.open(*args)
+        if op == "close":
+            w, self.writer = self.writer, None
+            if w is None or self.failure is not None:
+                raise BagError(self.failure or "no bag is open")
+            w.close()
+            return w.counts
+        raise BagError(f"unknown request {op!r}")
+
+    def open(self, path: str, topics: dict[str, str], config_yaml: str, latched: list[str],
+             trial: int | None, reserve: int) -> None:
+        if self.writer is not None and self.failure is None:
+            self.writer.close()
+        self.writer, self.failure = None, None
+        bag = Path(path)
+        if reserve and self.reserve is None:
+            self.reserve = DiskReserve(bag.parent / RESERVE_FILE, reserve)
+            try:
+                self.reserve.hold()
+            except OSError as exc:  # the disk has not that much room left
+                self.reserve = None
+                raise BagWriteError(f"{os_error_text(exc)} reserving {reserve / 1e6:.1f} MB "
+                                    f"in {bag.parent}") from exc
+        try:
+            self.writer = TrialBagWriter(bag, topics, config_yaml, latched, trial)
+        except BagWriteError:
+            self.give_back()  # no bag to seal, but the run's end needs the room
+            raise
+
+    def write(self, batch: list[tuple[str, bytes, int, int]]) -> None:
+        if self.writer is None or self.failure is not None:
             return
         try:
-            if op == "write":
-                if writer is not None and error is None:
-                    for item in args[0]:
-                        writer.write(*item)
-                continue
-            if op == "open":
-                if writer is not None:
-                    writer.close()
-                path, topics, config_yaml, latched, trial = args
-                writer, error = TrialBagWriter(Path(path), topics, config_yaml, latched,
-                                               trial), None
-                out.send(("ok", None))
-            elif op == "close":
-                if writer is None:
-                    raise BagError("no bag is open")
-                w, writer = writer, None
-                w.close()
-                out.send(("ok", w.counts) if error is None else ("error", error))
-            else:
-                out.send(("error", f"unknown request {op!r}"))
-        except (BagError, OSError, ValueError, TypeError) as exc:
-            if op == "write":
-                error = error or f"writing to {writer.path if writer else '?'}: {exc}"
-            else:
-                out.send(("error", str(exc)))
+            for item in batch:
+                self.writer.write(*item)
+        except (BagError, ValueError, TypeError) as exc:
+            self.failure = self.seal(exc)
+            self.tell("failed", self.failure)
+
+    def seal(self, exc: Exception) -> str:
+        """End the open bag after ``exc`` as well as it can be; returns the one line."""
+        if isinstance(exc, BagWriteError):
+            self.give_back()  # first: the seal and the run's last files need room
+        line = str(exc)
+        assert self.writer is not None
+        try:
+            self.writer.abort(line)
+        except BagError as why:
+            line += f"; {why}"
+        return line
+
+    def give_back(self) -> None:
+        if self.reserve is not None:
+            self.reserve.release()
+
+    def end(self) -> None:
+        """The recorder closed the pipe: keep what arrived, recoverably; the reserve goes."""
+        if self.writer is not None and self.failure is None:
+            try:
+                self.writer.flush()
+            except BagError as exc:  # nobody to tell: seal what reached the file
+                self.seal(exc)
+        self.give_back()
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -163,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     drop_priority()
     inp = Connection(int(args[0]), writable=False)
     out = Connection(int(args[1]), readable=False)
-    _serve(inp, out)
+    _Server(out).serve(inp)
     return 0
 
 

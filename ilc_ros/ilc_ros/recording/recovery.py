@@ -1,16 +1,35 @@
-"""A bag's state after a run, and the recovery of a bag whose writer was killed."""
+"""A bag's state after a run, and the recovery of a bag whose writer was killed or stopped.
+
+Two ways to make an interrupted bag readable: :func:`recover_bag` copies every complete
+record into a new file (it also gets past a damaged record) and :func:`seal_bag` cuts the
+file after its last complete record and ends it there, in place: the one that works on the
+full disk that stopped the writer.
+"""
 
 from __future__ import annotations
 
 import fcntl
 import json
 import os
+import struct
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO
 
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap.data_stream import RecordBuilder
+from mcap.records import (
+    Attachment,
+    Channel,
+    DataEnd,
+    Footer,
+    Header,
+    Message,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import StreamReader
+from mcap.writer import MCAP0_MAGIC
 from rosbags.rosbag2.metadata import parse_qos
 
 from ilc_ros import __version__
@@ -29,11 +48,13 @@ from ilc_ros.recording.layout import (
     dump_yaml,
     mcap_file,
     metadata_doc,
+    os_error_text,
     write_marker,
 )
 from ilc_ros.summary import atomic_write_bytes
 
-__all__ = ["bag_status", "bag_is_complete", "recover_bag", "scan", "has_footer", "Scan"]
+__all__ = ["bag_status", "bag_is_complete", "recover_bag", "seal_bag", "scan", "has_footer",
+           "Scan"]
 
 
 _FOOTER_TAIL = 8 + 1 + 8 + 20  # magic + footer record
@@ -167,6 +188,142 @@ def _specs_from_scan(s: Scan) -> list[TopicSpec]:
     return []
 
 
+@dataclass
+class _Contents:
+    """What a scanned file holds, as metadata.yaml counts it."""
+
+    specs: list[TopicSpec]
+    by_id: dict[int, str]  #: channel id -> topic
+    counts: dict[str, int]
+    t_min: int
+    t_max: int
+    custom: dict[str, str]
+
+    @property
+    def messages(self) -> int:
+        return sum(self.counts.values())
+
+    def marker(self, kind: str, reason: str) -> dict[str, object]:
+        """The ``INCOMPLETE`` marker's content; the reason goes to ``custom`` too."""
+        self.custom["ilc_ros.incomplete"] = reason
+        return {"kind": kind, "reason": reason, "messages": self.messages,
+                "last_log_time_ns": self.t_max if self.messages else None,
+                "recovered_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+
+
+def _contents(s: Scan) -> _Contents | None:
+    """The topics, counts and time range of a scan; None when it holds no trial bag."""
+    if s.header is None or s.header.profile != "ros2":
+        return None
+    try:
+        specs = _specs_from_scan(s)
+    except (BagError, json.JSONDecodeError, UnicodeDecodeError):
+        return None
+    if not specs:
+        return None
+    names = {sp.name for sp in specs}
+    by_id = {ch.id: ch.topic for ch in s.channels.values() if ch.topic in names}
+    counts = dict.fromkeys(names, 0)
+    t_min, t_max = 2**63 - 1, 0
+    for msg in s.messages:
+        topic = by_id.get(msg.channel_id)
+        if topic is not None:
+            counts[topic] += 1
+            t_min = min(t_min, msg.log_time)
+            t_max = max(t_max, msg.log_time)
+    custom = {"ilc_ros.version": __version__}
+    for rec in s.metadata:
+        if rec.name == BAG_METADATA and rec.metadata.get("trial", "null") != "null":
+            custom["ilc_ros.trial"] = rec.metadata["trial"]
+    return _Contents(specs, by_id, counts, t_min, t_max, custom)
+
+
+def _end_records() -> bytes:
+    """A data-end record, a footer with no summary section, the closing magic."""
+    b = RecordBuilder()
+    DataEnd(data_section_crc=0).write(b)  # 0: no CRC computed
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+    return bytes(b.end()) + MCAP0_MAGIC
+
+
+def _records_end(fh: BinaryIO) -> int:
+    """Offset just past the last whole top-level record (opcode, uint64 length, body)."""
+    size = fh.seek(0, os.SEEK_END)
+    pos = len(MCAP0_MAGIC)
+    while pos + 9 <= size:
+        fh.seek(pos)
+        _, length = struct.unpack("<BQ", fh.read(9))
+        if pos + 9 + length > size:
+            break
+        pos += 9 + length
+    return pos
+
+
+def seal_bag(path: Path, reason: str) -> bool:
+    """Make a bag whose writer stopped readable in place, up to its last complete record.
+
+    For a write the disk refused: the MCAP file is cut after its last whole record and
+    ended with a data-end record and a footer without a summary (rosbags and mcap then
+    read it front to back); ``metadata.yaml`` is written from what the file holds and the
+    ``INCOMPLETE`` marker says why. Nothing is copied, unlike :func:`recover_bag`, so it
+    needs only a few kB. A finished file (the writer stopped at ``metadata.yaml``) is kept
+    as it is.
+
+    Parameters
+    ----------
+    path : Path
+        The bag directory.
+    reason : str
+        Why the recording stopped; stored in the marker and ``custom_data``.
+
+    Returns
+    -------
+    bool
+        True when the bag is readable afterwards; False when the file holds no trial bag
+        (no ``ros2`` header, or no topics).
+
+    Raises
+    ------
+    BagError
+        No MCAP file, a live writer holds it, a damaged record inside it (use
+        :func:`recover_bag`), or the seal's own writes fail.
+    """
+    bag = Path(path)
+    f = mcap_file(bag)
+    if _locked(f):
+        raise BagError(f"{bag} is being written by a live process")
+    try:
+        finished = has_footer(f)
+        if not finished:
+            _cut_torn_tail(f)  # no reader can use a record cut short, this one included
+        s = scan(f)
+        if not finished and s.error not in (None, "EndOfFile"):  # inside, not at the end
+            raise BagError(f"{f}: a damaged record ({s.error}); recover_bag stops before it")
+        c = _contents(s)
+        if c is None:
+            return False
+        write_marker(bag, c.marker("stopped", reason))  # first: marked all along
+        if not finished:
+            _append(f, _end_records())
+        doc = metadata_doc(f.name, c.specs, c.counts, c.t_min, c.t_max, c.custom)
+        atomic_write_bytes(bag / METADATA_FILE, dump_yaml(doc).encode())
+    except OSError as exc:
+        raise BagError(f"cannot seal {bag}: {os_error_text(exc)}") from exc
+    return True
+
+
+def _cut_torn_tail(f: Path) -> None:
+    with f.open("r+b") as fh:
+        fh.truncate(_records_end(fh))
+
+
+def _append(f: Path, data: bytes) -> None:
+    with f.open("ab") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
 def recover_bag(path: Path, *, keep_original: bool = False) -> bool:
     """Make an interrupted bag readable up to its last complete chunk.
 
@@ -176,6 +333,8 @@ def recover_bag(path: Path, *, keep_original: bool = False) -> bool:
     configuration records), writes ``metadata.yaml`` and the ``INCOMPLETE`` marker
     (JSON: reason, messages recovered, last log time). A file that is finished but lacks
     only ``metadata.yaml`` (killed during close) gets its metadata.yaml and no marker.
+    When the copy does not fit on the disk (the full disk that stopped the writer), a
+    file cut at its end is sealed in place instead (:func:`seal_bag`).
 
     Parameters
     ----------
@@ -193,7 +352,8 @@ def recover_bag(path: Path, *, keep_original: bool = False) -> bool:
     Raises
     ------
     BagError
-        A live writer holds the bag, or there is no bag at ``path``.
+        A live writer holds the bag, there is no bag at ``path``, or the file system
+        refused the recovery's writes.
     """
     bag = Path(path)
     status = bag_status(bag)
@@ -207,66 +367,55 @@ def recover_bag(path: Path, *, keep_original: bool = False) -> bool:
     if not f.is_file():
         return False
     s = scan(f)
-    if s.header is None or s.header.profile != "ros2":
+    c = _contents(s)
+    if c is None:
         return False
-    try:
-        specs = _specs_from_scan(s)
-    except (BagError, json.JSONDecodeError, UnicodeDecodeError):
-        return False
-    if not specs:
-        return False
-    names = {sp.name for sp in specs}
-    by_id = {ch.id: ch.topic for ch in s.channels.values()}
-    counts = dict.fromkeys(names, 0)
-    t_min, t_max = 2**63 - 1, 0
-    for msg in s.messages:
-        topic = by_id.get(msg.channel_id)
-        if topic in counts:
-            counts[topic] += 1
-            t_min = min(t_min, msg.log_time)
-            t_max = max(t_max, msg.log_time)
-    trial: str | None = None
-    for rec in s.metadata:
-        if rec.name == BAG_METADATA and rec.metadata.get("trial", "null") != "null":
-            trial = rec.metadata["trial"]
-    custom = {"ilc_ros.version": __version__}
-    if trial is not None:
-        custom["ilc_ros.trial"] = trial
     if s.footer:
         # Finished file, only metadata.yaml was not written: the data are complete.
-        doc = metadata_doc(f.name, specs, counts, t_min, t_max, custom)
+        doc = metadata_doc(f.name, c.specs, c.counts, c.t_min, c.t_max, c.custom)
         atomic_write_bytes(bag / METADATA_FILE, dump_yaml(doc).encode())
         return True
     cut = "after the last complete record" if s.error in (None, "EndOfFile") \
         else f"at a damaged record ({s.error})"
     reason = f"writer interrupted; data read up to the file's end {cut}"
-    n_msgs = sum(counts.values())
-    custom["ilc_ros.incomplete"] = reason
-    info = {"kind": "recovered", "reason": reason, "messages": n_msgs,
-            "last_log_time_ns": t_max if n_msgs else None,
-            "recovered_at": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+    info = c.marker("recovered", reason)
     tmp = f.with_name(f".{f.name}.recovering")
-    tmp.unlink(missing_ok=True)
-    keep = [(rec.name, dict(rec.metadata)) for rec in s.metadata
-            if rec.name not in (ROS2_METADATA, RECOVERY_METADATA)]
-    out = BagFile(tmp, specs, keep, s.attachments, DEFAULT_CHUNK_SIZE, 0.0)
-    out.file_name = f.name
     try:
-        for msg in s.messages:
-            topic = by_id.get(msg.channel_id)
-            if topic is not None and topic in names:
-                out.write(topic, msg.data, msg.log_time, msg.publish_time)
-        doc = out.finish(custom, [(RECOVERY_METADATA, {k: json.dumps(v) if not isinstance(
-            v, str) else v for k, v in info.items()})])
-    except BaseException:
-        out.close_unfinished()
-        tmp.unlink(missing_ok=True)
-        raise
+        _rewrite(f, tmp, s, c, info)
+    except OSError as exc:
+        if not keep_original:  # no room for a copy: end the file where it is cut
+            return seal_bag(bag, reason)
+        raise BagError(f"cannot recover {bag}: {os_error_text(exc)} writing {tmp}") from exc
     # Order: marker, data file, metadata.yaml; a crash in between leaves a bag that a
     # second call finishes (the new file has a footer) and that is marked all along.
     write_marker(bag, info)
     if keep_original:
         os.replace(f, f.with_name(f.name + ".interrupted"))
     os.replace(tmp, f)
+    doc = metadata_doc(f.name, c.specs, c.counts, c.t_min, c.t_max, c.custom)
     atomic_write_bytes(bag / METADATA_FILE, dump_yaml(doc).encode())
     return True
+
+
+def _rewrite(f: Path, tmp: Path, s: Scan, c: _Contents, info: dict[str, object]) -> None:
+    """Write every message of the scan ``s`` of ``f`` to a new, finished file ``tmp``."""
+    tmp.unlink(missing_ok=True)
+    keep = [(rec.name, dict(rec.metadata)) for rec in s.metadata
+            if rec.name not in (ROS2_METADATA, RECOVERY_METADATA)]
+    try:
+        out = BagFile(tmp, c.specs, keep, s.attachments, DEFAULT_CHUNK_SIZE, 0.0)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    out.file_name = f.name
+    try:
+        for msg in s.messages:
+            topic = c.by_id.get(msg.channel_id)
+            if topic is not None:
+                out.write(topic, msg.data, msg.log_time, msg.publish_time)
+        out.finish(c.custom, [(RECOVERY_METADATA, {k: json.dumps(v) if not isinstance(
+            v, str) else v for k, v in info.items()})])
+    except BaseException:
+        out.close_unfinished()
+        tmp.unlink(missing_ok=True)
+        raise

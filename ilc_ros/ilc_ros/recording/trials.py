@@ -8,6 +8,14 @@ aborted trial). Its ``recorded`` event follows. Log time is the receive time on 
 experiment's clock (the latest ``/clock`` in lockstep, the wall clock otherwise);
 publish time is the message's header stamp where it has one.
 
+A bag that cannot be opened, written or finished (a full disk, mostly) stops the
+recording, not the graph: the policy says so in one line (:class:`BagFailed`: the cause,
+the bag, the trial), opens no more bags and answers no more ``prepare``. In place of the
+answer the manager waits for, trial k's ``ready`` or its ``recorded`` (so never while k
+runs), it sends a ``fault`` event from the recorder carrying that line, if the manager
+waits for the recorder at all; the trial itself runs to its end and is scored and stored,
+so ``--resume`` continues the run unchanged.
+
 No ROS here: :class:`TrialBags` takes the typed events (:mod:`ilc_ros.transport.protocol`)
 and the CDR bytes the recorder node takes off its subscriptions, writes through any
 :class:`TrialBag` (the node's is :class:`~ilc_ros.recording.offload.OffloadedBag`), and
@@ -27,7 +35,16 @@ from typing import Protocol
 from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
 from ilc_ros.transport.cdr import cdr_stamp_ns
-from ilc_ros.transport.protocol import Abort, End, Event, Prepare, Ready, Recorded, Shutdown
+from ilc_ros.transport.protocol import (
+    Abort,
+    End,
+    Event,
+    Fault,
+    Prepare,
+    Ready,
+    Recorded,
+    Shutdown,
+)
 
 __all__ = ["GRACE", "PER_SAMPLE", "STAMPED", "BagFailed", "Outcome", "TrialBag", "TrialBags",
            "recorded_topics"]
@@ -69,13 +86,18 @@ class TrialBag(Protocol):
 
 @dataclass(frozen=True)
 class BagFailed:
-    """A bag could not be opened, written or finished: fatal for the recorder."""
+    """A bag could not be opened, written or finished: the recording stopped.
+
+    ``why`` is the one line to log, e.g. ``recording stopped: no space left on device
+    writing /run/bags/trial_0003 (trial 3); earlier trials' bags are intact``.
+    """
 
     why: str
 
 
-#: What the node does after an input: publish the event (``ready``, ``recorded``) or fail.
-Outcome = Ready | Recorded | BagFailed
+#: What the node does after an input: publish the event (``ready``, ``recorded``, the
+#: ``fault`` that tells the manager the recording stopped) or log the failure.
+Outcome = Ready | Recorded | Fault | BagFailed
 
 
 class TrialBags:
@@ -93,12 +115,17 @@ class TrialBags:
         Opens a trial's bag (raises IlcError).
     node : str
         The recorder's name, for its ``ready``.
+    waited : bool
+        The manager waits for this recorder (``manager.wait_recorder``). Only then is its
+        ``fault`` sent: to a manager that does not, a fault is a dead contributor's, and
+        aborts the trial running then.
     """
 
     def __init__(self, bags: Path, recorded: Mapping[str, str], lockstep: bool,
-                 open_bag: Callable[[Path, int], TrialBag], node: str) -> None:
+                 open_bag: Callable[[Path, int], TrialBag], node: str,
+                 waited: bool = True) -> None:
         self.bags, self.recorded, self.lockstep = bags, dict(recorded), lockstep
-        self.open_bag, self.node = open_bag, node
+        self.open_bag, self.node, self.waited = open_bag, node, waited
         self.writer: TrialBag | None = None
         self.trial = -1  #: the trial prepared last
         self.n_samples = 0
@@ -107,6 +134,8 @@ class TrialBags:
         self.sim_now = 0  #: the latest /clock [ns]
         self.latest: dict[str, tuple[bytes, int, int]] = {}  #: latched topic -> last message
         self.dropped = 0  #: per-sample messages with no bag open
+        self.failed: str | None = None  #: why the recording stopped (BagFailed's line)
+        self.fault_sent = False
 
     @property
     def awaited(self) -> list[str]:
@@ -118,14 +147,16 @@ class TrialBags:
              now: float) -> list[Outcome]:
         """Messages taken in bulk, ``(received [ns] or 0, topic, CDR)``: written in the
         order received (0: ``wall_ns``), then handed on."""
+        if self.failed is not None:
+            return []  # the recording stopped
         for received, topic, data in sorted(got, key=itemgetter(0)):
             self.message(topic, data, received or wall_ns, now)
         if self.writer is None:
             return []
         try:
             self.writer.flush()
-        except IlcError as exc:
-            return [self._fail(f"trial {self.trial}: {exc}")]
+        except IlcError as exc:  # the manager is told once the trial has ended
+            return self._fail(str(exc), told_now=self.ended)
         return []
 
     def message(self, topic: str, data: bytes, received_ns: int, now: float) -> None:
@@ -148,12 +179,16 @@ class TrialBags:
     def event(self, ev: Event, now: float) -> list[Outcome]:
         """A trial event at ``now`` [s] (what came before it is :meth:`take` n already)."""
         out: list[Outcome] = []
-        if isinstance(ev, Prepare) and not ev.homing:
+        if isinstance(ev, Prepare) and not ev.homing and self.failed is None:
             if ev.trial != self.trial:
                 out += self.close()
-                out += self._open(ev.trial)
-                self.n_samples = ev.n_samples
-            out.append(Ready(self.trial, node=self.node))
+                if self.failed is None:  # (the last bag may have failed to close)
+                    out += self._open(ev.trial)
+                    self.n_samples = ev.n_samples
+            if self.failed is None:
+                out.append(Ready(self.trial, node=self.node))
+        elif isinstance(ev, End) and ev.trial == self.trial and self.failed is not None:
+            out += self._fault()  # the trial the recording stopped in is over
         elif isinstance(ev, End) and ev.trial == self.trial and self.writer is not None:
             # The update and the last samples may come before or after this event (no
             # order across topics): close when all are in, or after GRACE at the latest.
@@ -183,7 +218,7 @@ class TrialBags:
         try:
             w.close()
         except IlcError as exc:
-            return [self._fail(f"trial {self.trial}: cannot finish its bag: {exc}")]
+            return self._fail(str(exc))
         return [Recorded(self.trial, path=str(w.path), counts=json.dumps(w.counts))]
 
     def _open(self, k: int) -> list[Outcome]:
@@ -191,7 +226,7 @@ class TrialBags:
         try:
             self.writer = self.open_bag(self.bags / f"trial_{k:04d}", k)
         except IlcError as exc:
-            return [self._fail(f"trial {k}: cannot open its bag: {exc}")]
+            return self._fail(str(exc))
         # The trial's latched inputs usually arrived before its prepare event.
         for topic in (topics.REFERENCE, topics.FEEDFORWARD):
             if topic in self.latest:
@@ -206,6 +241,23 @@ class TrialBags:
         counts = self.writer.counts if self.writer is not None else {}
         return all(counts.get(t, 0) >= self.n_samples for t in PER_SAMPLE if t in self.recorded)
 
-    def _fail(self, why: str) -> BagFailed:
+    def stop(self, why: str) -> list[Outcome]:
+        """Stop the recording after an error from outside the policy (``why``: its cause)."""
+        return self._fail(why, told_now=self.ended)
+
+    def _fail(self, why: str, told_now: bool = True) -> list[Outcome]:
+        """The recording stops: its one line, and the manager's ``fault`` if it waits for
+        an answer now (``told_now``; else at the trial's end)."""
         self.writer = None
-        return BagFailed(why)
+        if self.failed is not None:
+            return []
+        where = f" (trial {self.trial})" if self.trial >= 0 else ""
+        earlier = "; earlier trials' bags are intact" if self.trial > 0 else ""
+        self.failed = f"recording stopped: {why}{where}{earlier}"
+        return [BagFailed(self.failed), *(self._fault() if told_now else [])]
+
+    def _fault(self) -> list[Outcome]:
+        if self.failed is None or self.fault_sent or not self.waited:
+            return []
+        self.fault_sent = True
+        return [Fault(self.trial, source=self.node, reason=self.failed)]

@@ -27,6 +27,12 @@ file. ``metadata.yaml`` is written last, through a rename, so its presence means
 file was finished. A live writer holds an exclusive ``flock`` on its MCAP file, which tells
 an interrupted bag from one still being written.
 
+A write the file system refuses (a full disk, a quota, an I/O error) raises
+:class:`BagWriteError` and ends the writer: the file is closed as a crash leaves it, and
+:meth:`TrialBagWriter.abort` then seals it in place (:func:`seal_bag`: readable up to its
+last complete chunk, marked ``INCOMPLETE``), since a full disk has no room for the copy
+:func:`recover_bag` writes.
+
 No ROS import: serialized CDR bytes come in unchanged. The parts live beside it:
 :mod:`~ilc_ros.recording.layout` (names, ``metadata.yaml``), :mod:`~ilc_ros.recording.definitions`
 (message definitions, hashes, QoS), :mod:`~ilc_ros.recording.bagfile` (the MCAP file) and
@@ -56,10 +62,13 @@ from ilc_ros.recording.layout import (
     METADATA_FILE,
     RECOVERY_METADATA,
     BagError,
+    BagWriteError,
     dump_yaml,
     mcap_file_name,
+    os_error_text,
     write_marker,
 )
+from ilc_ros.recording.recovery import seal_bag
 from ilc_ros.summary import atomic_write_bytes
 
 __all__ = ["TrialBagWriter"]
@@ -91,12 +100,15 @@ class TrialBagWriter:
     Raises
     ------
     BagError
-        Bad arguments, or the directory or file cannot be created.
+        Bad arguments, or the directory or file cannot be created
+        (:class:`BagWriteError` when the file system refuses it).
 
     Notes
     -----
     Use it as a context manager: a clean exit calls :meth:`close`; an exception calls
     :meth:`abort`, which finishes the file but marks the bag ``INCOMPLETE``. Not thread-safe.
+    After a :class:`BagWriteError` from any method the writer is closed; :meth:`abort`
+    then seals what reached the file.
     """
 
     def __init__(self, path: Path, topics: Mapping[str, str], config_yaml: str,
@@ -128,16 +140,28 @@ class TrialBagWriter:
             "created_ns": str(now),
             "writer": f"ilc_ros {__version__}",
         }
-        self.path.mkdir(parents=True, exist_ok=True)
         self._custom = {"ilc_ros.version": __version__}
         if trial is not None:
             self._custom["ilc_ros.trial"] = str(trial)
-        self._file = BagFile(
-            mcap_file_name(self.path), specs,
-            [(BAG_METADATA, bag_info), (CONFIG_METADATA, {CONFIG_ATTACHMENT: config_yaml})],
-            [Attachment(now, now, CONFIG_ATTACHMENT, "application/yaml", config_yaml.encode())],
-            chunk_size, chunk_seconds)
+        mcap = mcap_file_name(self.path)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            self._file = BagFile(
+                mcap, specs,
+                [(BAG_METADATA, bag_info), (CONFIG_METADATA, {CONFIG_ATTACHMENT: config_yaml})],
+                [Attachment(now, now, CONFIG_ATTACHMENT, "application/yaml",
+                            config_yaml.encode())],
+                chunk_size, chunk_seconds)
+        except (OSError, BagWriteError) as exc:
+            # A header cut short holds nothing to recover: no half bag is left for the
+            # runner to find interrupted.
+            _remove_empty(self.path, mcap)
+            if isinstance(exc, BagWriteError):
+                raise
+            raise BagWriteError(f"{os_error_text(exc)} creating {self.path}") from exc
         self._done = False
+        self._refused: BagWriteError | None = None  #: the write the file system refused
+        self._sealed = False
 
     @property
     def mcap_path(self) -> Path:
@@ -168,13 +192,24 @@ class TrialBagWriter:
             Receive time [ns].
         publish_time_ns : int
             The message's header stamp [ns] (the receive time for unstamped types).
+
+        Raises
+        ------
+        BagWriteError
+            The file system refused the write (the writer is closed then).
         """
-        self._file.write(topic, data, log_time_ns, publish_time_ns)
+        try:
+            self._file.write(topic, data, log_time_ns, publish_time_ns)
+        except OSError as exc:
+            raise self._refuse(exc, "writing") from exc
 
     def flush(self) -> None:
         """Write the open chunk now (e.g. from a timer while no messages arrive)."""
         if not self._done:
-            self._file.flush()
+            try:
+                self._file.flush()
+            except OSError as exc:
+                raise self._refuse(exc, "writing") from exc
 
     def attach(self, name: str, data: bytes, media_type: str = "application/octet-stream",
                log_time_ns: int | None = None) -> None:
@@ -192,8 +227,11 @@ class TrialBagWriter:
         if self._done:
             raise BagError(f"{self.path} is closed")
         now = time.time_ns()
-        self._file.mcap.add_attachment(now, now if log_time_ns is None else log_time_ns, name,
-                                       media_type, bytes(data))
+        try:
+            self._file.mcap.add_attachment(now, now if log_time_ns is None else log_time_ns,
+                                           name, media_type, bytes(data))
+        except OSError as exc:
+            raise self._refuse(exc, "writing") from exc
 
     def close(self) -> Path:
         """Finish the MCAP file and write ``metadata.yaml``; idempotent.
@@ -202,21 +240,43 @@ class TrialBagWriter:
         -------
         Path
             The bag directory.
+
+        Raises
+        ------
+        BagWriteError
+            The file system refused this or an earlier write: the bag is not complete
+            (:meth:`abort` seals it).
         """
         if not self._done:
             self._finish(None)
+        if self._refused is not None:
+            raise BagWriteError(str(self._refused))
         return self.path
 
     def abort(self, reason: str) -> Path:
         """Finish the file with what was written, and mark the bag ``INCOMPLETE``.
 
+        After a write the file system refused, the file is sealed in place instead
+        (:func:`~ilc_ros.recording.recovery.seal_bag`): up to its last complete chunk.
+
         Parameters
         ----------
         reason : str
             Why the trial's recording is partial; stored in the marker and the bag.
+
+        Raises
+        ------
+        BagError
+            Not even the seal could be written; the bag is left interrupted.
         """
         if not self._done:
-            self._finish(reason)
+            try:
+                self._finish(reason)
+            except BagWriteError:
+                pass  # sealed below
+        if self._refused is not None and not self._sealed:
+            self._sealed = True
+            seal_bag(self.path, reason)
         return self.path
 
     def _finish(self, reason: str | None) -> None:
@@ -228,13 +288,23 @@ class TrialBagWriter:
             end.append((RECOVERY_METADATA, {"reason": reason, "kind": "aborted"}))
         try:
             doc = self._file.finish(custom, end)
+            if reason is not None:
+                write_marker(self.path, {"kind": "aborted", "reason": reason,
+                                          "messages": sum(self._file.counts.values())})
+            atomic_write_bytes(self.path / METADATA_FILE, dump_yaml(doc).encode())
+        except OSError as exc:
+            raise self._refuse(exc, "finishing") from exc
         except BaseException:
             self._file.close_unfinished()
             raise
-        if reason is not None:
-            write_marker(self.path, {"kind": "aborted", "reason": reason,
-                                      "messages": sum(self._file.counts.values())})
-        atomic_write_bytes(self.path / METADATA_FILE, dump_yaml(doc).encode())
+
+    def _refuse(self, exc: OSError, doing: str) -> BagWriteError:
+        """End the writer after a refused write: the file closed as a crash leaves it (the
+        MCAP writer's state no longer matches the file), the refusal kept for the seal."""
+        self._done = True
+        self._file.close_unfinished()
+        self._refused = BagWriteError(f"{os_error_text(exc)} {doing} {self.path}")
+        return self._refused
 
     def __enter__(self) -> TrialBagWriter:
         return self
@@ -246,3 +316,12 @@ class TrialBagWriter:
         else:
             self.abort(f"{exc_type.__name__}: {exc}")
         return False
+
+
+def _remove_empty(bag: Path, mcap: Path) -> None:
+    """Remove a bag that never got past its MCAP header (what can be removed)."""
+    try:
+        mcap.unlink(missing_ok=True)
+        bag.rmdir()
+    except OSError:
+        pass

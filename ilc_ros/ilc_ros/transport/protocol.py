@@ -11,7 +11,8 @@ JSON is what the graph has always exchanged (and what bags hold). Kinds:
 ``plant_done`` the simulated plant ran trial k's last sample; real-time timing fields
 ``end``        trial k is over: status, RMSE [rad], samples
 ``learned``    the ILC node published the law's update after trial k
-``fault``      the mixer's watchdog dropped a contributor
+``fault``      the mixer's watchdog dropped a contributor, or the recorder stopped
+               (``source`` ``bag_recorder``: the disk refused its bag)
 ``recorded``   the recorder closed trial k's bag
 ``abort``      trial k is aborted
 ``shutdown``   the experiment is over; every node exits
@@ -133,7 +134,8 @@ class Learned(Event):
 
 @dataclass(frozen=True)
 class Fault(Event):
-    """A contributor fell silent (the mixer's watchdog)."""
+    """A contributor fell silent (the mixer's watchdog), or the recorder's writing stopped
+    (``source="bag_recorder"``, sent in place of trial k's ``ready`` or ``recorded``)."""
 
     KIND: ClassVar[str] = "fault"
     source: str | None = None
