@@ -106,6 +106,7 @@ def test_a_graph_that_answers_too_few_samples_is_slow() -> None:
         mon.state(ns, t + i * period)
         mon.command(ns, t + i * period + 0.001)
         assert mon.unanswered(ns + round(period * 1e9), ns) is None
+        assert mon.unanswered(ns + round(2 * period * 1e9), ns) is None  # one in flight
     verdicts = []
     for i in range(10, 40):  # one sample in three answered: the command in force ages
         ns = round((t + i * period) * 1e9)

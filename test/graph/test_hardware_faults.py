@@ -150,11 +150,13 @@ def test_a_300_ms_freeze_mid_trial_aborts_it_and_the_arm_keeps_a_safe_command(
 
 def test_an_arm_collapsed_onto_its_stop_is_never_commanded(tmp_path: Path,
                                                            ros_graph: dict[str, str]) -> None:
-    """Limp before the first command, the project arm falls onto a stop beyond the joint's
-    limit: a fault named in one line, and no command at all, not even a final one."""
+    """Limp before the first command, the arm leaning forward past joint2's limit falls onto
+    its stop there: a fault named in one line, and no command at all, not even a final one.
+    (From the default start the project arm falls through limits and comes to rest inside
+    them, so when the graph looks decides what it sees: this start does not.)"""
     out = tmp_path / "run"
-    with _arm(tmp_path, ros_graph, "--limp") as rec:
-        time.sleep(1.5)  # it has fallen (0.7 s)
+    with _arm(tmp_path, ros_graph, "--limp", "--start=0.0,1.52,1.0,0.0") as rec:
+        time.sleep(1.5)  # it has fallen onto the stop
         code, stdout, stderr = _finish(_runner(out, ros_graph, "--iterations", "0",
                                                "--set", "safety.calibration=0"))
     doc = _record(rec)
@@ -163,6 +165,7 @@ def test_an_arm_collapsed_onto_its_stop_is_never_commanded(tmp_path: Path,
     assert re.search(r"joint\d at -?[\d.]+ rad, at or beyond its limit", last), stderr
     assert "rests at its stop" in last, stderr
     assert doc["commands_received"] == 0 and doc["strike_count"] == 0
+    assert doc["in_contact"][1] == 1, doc  # resting on joint2's stop
 
 
 def test_ctrl_c_mid_trial_leaves_the_arm_the_mixers_final_command(
@@ -187,7 +190,10 @@ def test_a_mixer_killed_mid_homing_is_replaced_by_the_runners_final_command(
         proc = _runner(out, ros_graph, "--iterations", "1", "--duration", "4",
                        "--set", "safety.calibration=0")
         _wait_for(out, "[iteration_manager]: 2 trials")
-        time.sleep(1.5)  # into the first homing move
+        end = time.monotonic() + 120  # into the first homing move: the arm is commanded
+        while time.monotonic() < end and (not rec.exists() or json.loads(
+                rec.read_text()).get("commands_received", 0) < 100):
+            time.sleep(0.1)
         for pid, cmd in processes_mentioning(str(out)):
             if "ilc_ros.composed" in cmd:
                 os.kill(pid, signal.SIGKILL)

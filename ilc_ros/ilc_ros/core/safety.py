@@ -260,7 +260,9 @@ class LoopMonitor:
         top of the last command's latency (a graph that answers too few samples is as slow
         for the arm as one that answers all of them late)."""
         gap = (ns - answered) * 1e-9
-        if self.last_gap is None or gap <= 0 or gap < 1.5 * self.last_gap:
+        # Two samples unanswered at least: the next sample may well come in before the
+        # answer to the one before it (its contributions still on their way).
+        if self.last_gap is None or gap <= 0 or gap < 2.5 * self.last_gap:
             return None
         behind = gap - self.last_gap
         if behind > self.stall:

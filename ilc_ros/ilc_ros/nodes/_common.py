@@ -325,9 +325,10 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
         code = 0
         # A node that must bring something to rest first (the effort mixer braking the
         # arm) spins on, alone, for the moment that takes; a second Ctrl-C ends it.
-        if [n for n in nodes if n.interrupted()]:
+        busy = [n for n in nodes if n.interrupted()]
+        if busy:
             for n in nodes:
-                if n.exit_code is None and not n.interrupted():
+                if n not in busy:
                     n.finish(0)
             with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
                 spin_nodes(nodes)

@@ -1,19 +1,23 @@
 """The arm's last command when the effort mixer could not send it (it was killed).
 
 A JointGroupEffortController keeps its last command forever, so a mixer that dies in the
-middle of a move leaves the arm pushing on. The runner then runs this, on the run's
-domain: it reads one ``/joint_states`` sample and commands gravity at that pose (the
-nominal model, saturated): the arm is left held where it is, as far as the model goes.
+middle of a move leaves the arm pushing on. A hardware run therefore starts this beside
+the graph, on the run's domain, standing by: it keeps the arm's latest pose, and when the
+runner finds the mixer gone without its final command (SIGUSR1) it commands gravity at
+that pose at once (the nominal model, saturated), so the arm is held where it is as far
+as the model goes. Started first, it is ready long before it can be needed: a process
+started only then took seconds, while the heavy stand-in arm fell onto a stop (3.1 rad/s).
 
-Usage: ``python -m ilc_ros.runner.safe_stop CONFIG_JSON``
+Usage: ``python -m ilc_ros.runner.safe_stop CONFIG_JSON`` (SIGUSR1: send; SIGTERM: go).
 """
 
 from __future__ import annotations
 
 import json
+import signal
 import sys
-import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -24,9 +28,11 @@ FINAL_LINE = "[effort_mixer]: final command"
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Send the final command; 0 when sent, 1 when no sample of the arm came."""
+    """Stand by; on SIGUSR1 send the final command. 0 when sent or not asked, 1 when asked
+    with no sample of the arm."""
     import rclpy
     from rclpy.node import Node
+    from rclpy.signals import SignalHandlerOptions
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
@@ -41,28 +47,38 @@ def main(argv: list[str] | None = None) -> int:
     cfg = validate_config(raw, Path(raw.get("config_dir", ".")))
     model = build_model(cfg)
     jmap = JointMap(cfg["robot"]["joints"])
-    got: list[np.ndarray] = []
-    rclpy.init()
+    limit = np.asarray(cfg["robot"]["effort_limit"])
+    state: dict[str, Any] = {"q": None, "asked": False, "done": False}
+
+    def ask(signum: int, frame: object) -> None:
+        state["asked"] = True
+
+    def leave(signum: int, frame: object) -> None:
+        state["done"] = True
+
+    signal.signal(signal.SIGUSR1, ask)
+    signal.signal(signal.SIGTERM, leave)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the runner decides
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = Node("ilc_safe_stop")
     try:
-        node.create_subscription(JointState, topics.JOINT_STATES,
-                                 lambda m: got.append(jmap.take(m.name, m.position,
-                                                                "position")), STATE_QOS)
+        node.create_subscription(JointState, topics.JOINT_STATES, lambda m: state.update(
+            q=jmap.take(m.name, m.position, "position")), STATE_QOS)
         pub = node.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
-        end = time.monotonic() + 2.0
-        while time.monotonic() < end and (not got or pub.get_subscription_count() == 0):
-            rclpy.spin_once(node, timeout_sec=0.05)
-        if not got:
-            print("safe stop: no /joint_states from the arm in 2 s: no final command sent",
-                  file=sys.stderr)
+        print("safe stop: standing by", flush=True)
+        while not state["done"] and not state["asked"]:
+            rclpy.spin_once(node, timeout_sec=0.02)
+        if not state["asked"]:
+            return 0
+        if state["q"] is None:
+            print("safe stop: no /joint_states from the arm: no final command sent", flush=True)
             return 1
-        limit = np.asarray(cfg["robot"]["effort_limit"])
-        tau = np.clip(model.gravity(got[-1]), -limit, limit)
+        tau = np.clip(model.gravity(state["q"]), -limit, limit)
         for _ in range(3):
             pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
-            rclpy.spin_once(node, timeout_sec=0.02)
+            rclpy.spin_once(node, timeout_sec=0.01)
         print(f"safe stop: the mixer did not send the arm's last command; sent gravity at "
-              f"the arm's pose, {np.array2string(tau, precision=4)} N·m", file=sys.stderr)
+              f"the arm's pose, {np.array2string(tau, precision=4)} N·m", flush=True)
         return 0
     finally:
         node.destroy_node()

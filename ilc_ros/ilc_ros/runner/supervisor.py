@@ -196,18 +196,33 @@ class Supervisor:
               file=sys.stderr, flush=True)
 
 
-def _final_command(cfg: dict[str, Any], out: Path, logs: Path, env: dict[str, str]) -> None:
-    """Hardware: when the mixer's log does not say it sent the arm's last command (it was
-    killed), send one (:mod:`ilc_ros.runner.safe_stop`)."""
-    from ilc_ros.runner.safe_stop import FINAL_LINE
-
-    for log in logs.glob("*.log"):
-        if FINAL_LINE in log.read_text(errors="replace"):
-            return
+def _standby(cfg: dict[str, Any], out: Path, env: dict[str, str]) -> subprocess.Popen[str]:
+    """Hardware: :mod:`ilc_ros.runner.safe_stop`, standing by beside the graph."""
     cfg_file = out / "logs" / "safe_stop_config.json"
     cfg_file.write_text(json.dumps(cfg))
-    subprocess.run([sys.executable, "-m", "ilc_ros.runner.safe_stop", str(cfg_file)], env=env,
-                   timeout=30, check=False)
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_ros.runner.safe_stop", str(cfg_file)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    assert proc.stdout is not None
+    proc.stdout.readline()  # "standing by" (or its end): ready before the graph starts
+    return proc
+
+
+def _final_command(standby: subprocess.Popen[str], logs: Path) -> None:
+    """Hardware: when no log says the mixer sent the arm's last command (it was killed),
+    have the standby send one at once; else let it go. Its word goes to stderr."""
+    from ilc_ros.runner.safe_stop import FINAL_LINE
+
+    sent = any(FINAL_LINE in log.read_text(errors="replace") for log in logs.glob("*.log"))
+    standby.send_signal(signal.SIGTERM if sent else signal.SIGUSR1)
+    try:
+        said, _ = standby.communicate(timeout=10)
+    except subprocess.TimeoutExpired:
+        standby.kill()
+        said, _ = standby.communicate()
+    for line in said.splitlines():
+        if line.startswith("safe stop:") and "standing by" not in line:
+            print(line, file=sys.stderr, flush=True)
 
 
 def _recorder_available() -> bool:
@@ -251,6 +266,8 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
               f"{opts.processes} processes, logs in {logs}", flush=True)
         sup = Supervisor(env, logs, rt_priority)
         grace = 5.0
+        standby = _standby(cfg, out, env) if mode == "hardware" and \
+            cfg["hardware"]["interface"] == "effort" else None
         try:
             # hardware.interface trajectory: the trajectory node (and recorder) instead of
             # the effort graph (docs/design.md)
@@ -268,8 +285,8 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
             return 130
         finally:
             sup.stop(grace)
-            if mode == "hardware" and cfg["hardware"]["interface"] == "effort":
-                _final_command(cfg, out, logs, env)
+            if standby is not None:
+                _final_command(standby, logs)
             cleanup_shm(started)
             if record:
                 finalize_bags(out)
