@@ -245,6 +245,8 @@ def test_a_graph_capped_at_60_percent_keeps_the_arm_safe(tmp_path: Path,
     assert code in (0, 1), stdout + stderr
     if code == 1:
         assert stderr.strip().splitlines()[-1].startswith("error: "), stderr
-    if doc["commands_received"]:
-        np.testing.assert_allclose(doc["last_command"]["effort"], _final_logged(out),
-                                   atol=2e-4)
+    if doc["commands_received"]:  # the mixer's final command, or (the mixer slower to go
+        # than the supervisor's grace, under the cap) the standing-by safe stop's
+        m = re.search(r"gravity at the arm's pose, \[([^\]]*)\]", stderr)
+        last = np.array([float(x) for x in m.group(1).split()]) if m else _final_logged(out)
+        np.testing.assert_allclose(doc["last_command"]["effort"], last, atol=2e-4)
