@@ -202,3 +202,24 @@ def test_the_first_cause_is_named(tmp_path: Path) -> None:
     assert first_cause(out) == "the arm was braked"
     assert first_cause(summary(trials=[], incidents=["trial 2 aborted by y"])) == \
         "trial 2 aborted by y"
+
+
+def test_a_second_stall_or_a_lasting_one_is_a_slow_loop() -> None:
+    mon = LoopMonitor(bound=0.01, stall=0.1, window=8)
+    _feed(mon, 0.001, 10)  # stamps up to 100.045 s
+    # a 300 ms freeze: the queued samples arrive at once at 100.35 s, the stale ones first
+    kinds = []
+    for k in range(10, 62):
+        stamp = 100.0 + 0.005 * k
+        v = mon.state(round(stamp * 1e9), max(stamp, 100.35) + 1e-4)
+        kinds.append(None if v is None else v[0])
+    assert kinds[0] == "stall" and "slow" not in kinds and kinds[-1] is None  # one episode
+    stamp = 100.0 + 0.005 * 62
+    v = mon.state(round(stamp * 1e9), stamp + 0.2)  # another within 2 s: slow
+    assert v is not None and v[0] == "slow" and "again within 2 s" in v[1]
+    mon = LoopMonitor(bound=0.01, stall=0.1, window=8)
+    _feed(mon, 0.001, 10)
+    verdicts = [mon.state(round((100.05 + 0.005 * i) * 1e9), 100.05 + 0.005 * i + 0.4)
+                for i in range(120)]  # every sample 400 ms late, for 0.6 s
+    assert verdicts[0] is not None and verdicts[0][0] == "stall"
+    assert any(v is not None and v[0] == "slow" and "stalling for" in v[1] for v in verdicts)

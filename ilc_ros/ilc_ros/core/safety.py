@@ -174,6 +174,10 @@ class Watchdog:
         return found
 
 
+#: Two stalls within this long [s], or one lasting a quarter of it, are a slow loop.
+STALL_REPEAT = 2.0
+
+
 class LoopMonitor:
     """Is a loop closed through the host closed in time? The mixer's rule on hardware.
 
@@ -188,7 +192,8 @@ class LoopMonitor:
     * ``"stall"``: one sample older than ``stall`` when it arrives or is answered, or a gap
       of more than ``stall`` between consecutive stamps: the arm held a stale command that
       long (the graph froze, or the arm's stream did). A stall is one event: the median
-      starts again after it, so the backlog it leaves is not taken for a slow loop.
+      starts again after it, so the backlog it leaves is not taken for a slow loop; but a
+      second stall within :data:`STALL_REPEAT` s, or one lasting a quarter of that, is.
 
     Parameters
     ----------
@@ -213,13 +218,26 @@ class LoopMonitor:
         self.count = 0
         self.latencies = array("d")  # every command's, for the run's figures [s]
         self.last_gap: float | None = None  # the least gap between two stamps [s]
+        self.stall_since: float | None = None  # wall time the current stall began [s]
+        self.episodes: list[float] = []  # wall times recent stalls began [s]
 
     def _age(self, ns: int, wall: float) -> float:
         return wall - ns * 1e-9 - (self.offset or 0.0)
 
-    def _stalled(self, what: str, seconds: float) -> tuple[str, str]:
+    def _stalled(self, what: str, seconds: float, wall: float) -> tuple[str, str]:
+        """One stale sample: a stall, unless it is the loop's state (a stall that lasts, or
+        the second within :data:`STALL_REPEAT` s), which is slow."""
         self.count = 0
-        return "stall", f"{what} {1e3 * seconds:.0f} ms (safety.stall {1e3 * self.stall:g} ms)"
+        cause = f"{what} {1e3 * seconds:.0f} ms (safety.stall {1e3 * self.stall:g} ms)"
+        if self.stall_since is None:  # a new episode (a freeze's backlog is one)
+            self.stall_since = wall
+            self.episodes = [t for t in self.episodes if wall - t < STALL_REPEAT] + [wall]
+            if len(self.episodes) >= 2:
+                return "slow", f"the loop stalled again within {STALL_REPEAT:g} s: {cause}"
+        elif wall - self.stall_since > STALL_REPEAT / 4:
+            return "slow", f"the loop has been stalling for {wall - self.stall_since:.2f} s: " \
+                + cause
+        return "stall", cause
 
     def state(self, ns: int, wall: float) -> tuple[str, str] | None:
         """A sample stamped ``ns`` [ns] arrived at ``wall`` [s, the wall clock]: a verdict."""
@@ -231,9 +249,10 @@ class LoopMonitor:
         if gap > 0:  # the arm's period, as it samples: the least gap seen
             self.last_gap = gap if self.last_gap is None else min(self.last_gap, gap)
         if gap > self.stall:
-            return self._stalled("no sample of the arm for", gap)
+            return self._stalled("no sample of the arm for", gap, wall)
         if (age := self._age(ns, wall)) > self.stall:
-            return self._stalled("a sample arrived late by", age)
+            return self._stalled("a sample arrived late by", age, wall)
+        self.stall_since = None  # a fresh sample ends a stall
         return None
 
     def command(self, ns: int, wall: float) -> tuple[str, str] | None:
@@ -241,7 +260,7 @@ class LoopMonitor:
         lat = self._age(ns, wall)
         if lat > self.stall:
             self.latencies.append(lat)
-            return self._stalled("a command left its sample's time by", lat)
+            return self._stalled("a command left its sample's time by", lat, wall)
         return self._push(lat)
 
     def _push(self, lat: float) -> tuple[str, str] | None:
@@ -266,7 +285,7 @@ class LoopMonitor:
             return None
         behind = gap - self.last_gap
         if behind > self.stall:
-            return self._stalled("no command for", behind)
+            return self._stalled("no command for", behind, ns * 1e-9 + (self.offset or 0.0))
         lat = behind + (self.recent[(self.count - 1) % self.window] if self.count else 0.0)
         return self._push(lat)
 
