@@ -429,6 +429,13 @@ class Mixer:
         """A slow loop brakes the arm; a one-off stall in a trial aborts it (its data are
         disturbed), and outside one (at rest, or homing, which the manager checks) is let be."""
         kind, cause = verdict
+        in_window = self.window[0] <= ns < self.window[1]
+        if kind == "slow" and "stall" in cause and not in_window and self.guard is not None:
+            # Repeated stalls between phases, the arm at rest: the nodes' work as phases are
+            # prepared (measured: two within 0.5 s after a homing settled), not a loop that
+            # went slow under the arm's feet; they count only while a phase moves the arm.
+            self.guard.monitor.episodes.clear()
+            return []
         if kind == "slow":
             return self._trip(cause)
         if self.holding is None and not self.homing and self.window[0] <= ns < self.window[1]:
