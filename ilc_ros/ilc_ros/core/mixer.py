@@ -290,13 +290,19 @@ class Mixer:
         if self.state is None:
             return np.zeros(self.n)
         _, q, v = self.state
+        hold_q = self._anchor_hold(q)
+        tau = self.gravity(q) + self.hold_bias + self.hold_kp * (hold_q - q) \
+            - self.hold_kd * v
+        return np.asarray(np.clip(tau, -self.limit, self.limit))
+
+    def _anchor_hold(self, q: FloatArray) -> FloatArray:
+        """The hold begins at ``q`` (n,) [rad] unless it has begun; after a settled homing it
+        continues the last command (the static error the homing feedforward removed)."""
         if self.hold_q is None:
             self.hold_q = q.copy()
             self.hold_bias = self.last_tau - self.gravity(q) if self.keep_last \
                 else np.zeros(self.n)
-        tau = self.gravity(q) + self.hold_bias + self.hold_kp * (self.hold_q - q) \
-            - self.hold_kd * v
-        return np.asarray(np.clip(tau, -self.limit, self.limit))
+        return self.hold_q
 
     def _begin_hold(self, why: str, emit: bool = True) -> list[Action]:
         self.holding, self.hold_q, self.keep_last = why, None, False
@@ -360,11 +366,8 @@ class Mixer:
         if self.braking is not None and self.guard is not None:
             return self.brake_effort(at_rest=True)
         _, q, _ = self.state
-        if self.hold_q is None:
-            self.hold_q = q.copy()
-            self.hold_bias = self.last_tau - self.gravity(q) if self.keep_last \
-                else np.zeros(self.n)
-        tau = self.gravity(q) + self.hold_bias + self.hold_kp * (self.hold_q - q)
+        hold_q = self._anchor_hold(q)
+        tau = self.gravity(q) + self.hold_bias + self.hold_kp * (hold_q - q)
         return np.asarray(np.clip(tau, -self.limit, self.limit))
 
     def final_text(self, tau: FloatArray | None) -> str:
