@@ -214,7 +214,8 @@ def test_a_second_stall_or_a_lasting_one_is_a_slow_loop() -> None:
         v = mon.state(round(stamp * 1e9), max(stamp, 100.35) + 1e-4)
         kinds.append(None if v is None else v[0])
     assert kinds[0] == "stall" and "slow" not in kinds and kinds[-1] is None  # one episode
-    stamp = 100.0 + 0.005 * 62
+    assert _feed(mon, 0.001, 60, t0=100.31) == [None] * 120  # the loop recovered
+    stamp = 100.0 + 0.005 * 122
     v = mon.state(round(stamp * 1e9), stamp + 0.2)  # another within 2 s: slow
     assert v is not None and v[0] == "slow" and "again within 2 s" in v[1]
     mon = LoopMonitor(bound=0.01, stall=0.1, window=8)
@@ -223,3 +224,41 @@ def test_a_second_stall_or_a_lasting_one_is_a_slow_loop() -> None:
                 for i in range(120)]  # every sample 400 ms late, for 0.6 s
     assert verdicts[0] is not None and verdicts[0][0] == "stall"
     assert any(v is not None and v[0] == "slow" and "stalling for" in v[1] for v in verdicts)
+
+
+def test_a_gap_and_the_backlog_it_leaves_unanswered_are_one_stall() -> None:
+    """The arm's stream stops for 420 ms, then catches up in a burst: its next sample is a
+    gap, and the samples that arrive before the graph answers it leave the command in
+    force 420 ms old. One stall (the trial is aborted), not two (the arm braked)."""
+    mon = LoopMonitor(bound=0.01, stall=0.1, window=8)
+    _feed(mon, 0.001, 10)  # stamps up to 100.045 s, answered
+    answered = round(100.045 * 1e9)
+    kinds = []
+    for k in range(94, 100):  # the burst: stamps 100.47.. arrive at once, at 100.5 s
+        ns = round((100.0 + 0.005 * k) * 1e9)
+        kinds += [mon.state(ns, 100.5), mon.unanswered(ns, answered)]
+    assert kinds[0] is not None and kinds[0][0] == "stall" and "no sample" in kinds[0][1]
+    assert all(v is None or v[0] == "stall" for v in kinds), kinds
+    assert any(v is not None and "no command for" in v[1] for v in kinds)
+
+
+def test_the_brake_keeps_the_command_that_held_the_arm_at_rest() -> None:
+    """An arm heavier than its model sags under the hold until the hold's spring carries
+    the difference; at rest, that command is what holds it. The brake and the final command
+    keep it (on gravity alone, a soft brake would let the arm sag again, further)."""
+    m = _guarded(engage=0.0, ramp=0.1)
+    m.prepare(10**18)
+    q0, q1 = np.array([0.3, 0.4]), np.array([0.25, 0.32])
+    _sample(m, 0, q0)  # the hold begins here; the arm sags to q1 and rests there
+    held = []
+    for i in range(1, 80):
+        held += [c.tau for c in _sample(m, i, q1) if isinstance(c, Command)]
+    np.testing.assert_allclose(held[-1], _gravity(q1) + KP * (q0 - q1))
+    np.testing.assert_allclose(m.static_bias, KP * (q0 - q1), rtol=1e-12)
+    out = []
+    for i in range(80, 86):
+        out += _sample(m, i, q1, late=0.03)  # the loop goes slow: the brake
+    assert any(isinstance(a, Trip) and a.brake for a in out)
+    taus = [c.tau for i in range(86, 120) for c in _sample(m, i, q1) if isinstance(c, Command)]
+    np.testing.assert_allclose(taus[-1], held[-1], rtol=1e-12)
+    np.testing.assert_allclose(m.final(), held[-1], rtol=1e-12)

@@ -218,25 +218,36 @@ class LoopMonitor:
         self.count = 0
         self.latencies = array("d")  # every command's, for the run's figures [s]
         self.last_gap: float | None = None  # the least gap between two stamps [s]
-        self.stall_since: float | None = None  # wall time the current stall began [s]
-        self.episodes: list[float] = []  # wall times recent stalls began [s]
+        #: the current (latest) stall: from when to when the arm held a stale command [s]
+        self.episode: tuple[float, float] | None = None
+        self.episodes: list[float] = []  # when recent stalls began [s]
 
     def _age(self, ns: int, wall: float) -> float:
         return wall - ns * 1e-9 - (self.offset or 0.0)
 
-    def _stalled(self, what: str, seconds: float, wall: float) -> tuple[str, str]:
-        """One stale sample: a stall, unless it is the loop's state (a stall that lasts, or
-        the second within :data:`STALL_REPEAT` s), which is slow."""
+    def _stalled(self, what: str, seconds: float, wall: float,
+                 begun: float) -> tuple[str, str]:
+        """A stall: the arm held a stale command from ``begun`` to ``wall`` [s, this host's
+        clock]; ``slow`` if it is the loop's state (one lasting a quarter of
+        :data:`STALL_REPEAT`, or the second within it).
+
+        A stall that overlaps the one before is the same one, seen again: a 400 ms gap in
+        the arm's stream is a gap when its next sample arrives, and then samples left
+        unanswered as the backlog is worked off (counted twice, it braked a healthy run).
+        """
         self.count = 0
         cause = f"{what} {1e3 * seconds:.0f} ms (safety.stall {1e3 * self.stall:g} ms)"
-        if self.stall_since is None:  # a new episode (a freeze's backlog is one)
-            self.stall_since = wall
-            self.episodes = [t for t in self.episodes if wall - t < STALL_REPEAT] + [wall]
-            if len(self.episodes) >= 2:
-                return "slow", f"the loop stalled again within {STALL_REPEAT:g} s: {cause}"
-        elif wall - self.stall_since > STALL_REPEAT / 4:
-            return "slow", f"the loop has been stalling for {wall - self.stall_since:.2f} s: " \
-                + cause
+        slack = self.last_gap or 0.0
+        if self.episode is not None and begun <= self.episode[1] + slack:
+            start, end = self.episode[0], max(self.episode[1], wall)
+            self.episode = (start, end)
+            if end - start > STALL_REPEAT / 4:
+                return "slow", f"the loop has been stalling for {end - start:.2f} s: {cause}"
+            return "stall", cause
+        self.episode = (begun, wall)
+        self.episodes = [t for t in self.episodes if begun - t < STALL_REPEAT] + [begun]
+        if len(self.episodes) >= 2:
+            return "slow", f"the loop stalled again within {STALL_REPEAT:g} s: {cause}"
         return "stall", cause
 
     def state(self, ns: int, wall: float) -> tuple[str, str] | None:
@@ -249,10 +260,9 @@ class LoopMonitor:
         if gap > 0:  # the arm's period, as it samples: the least gap seen
             self.last_gap = gap if self.last_gap is None else min(self.last_gap, gap)
         if gap > self.stall:
-            return self._stalled("no sample of the arm for", gap, wall)
+            return self._stalled("no sample of the arm for", gap, wall, wall - gap)
         if (age := self._age(ns, wall)) > self.stall:
-            return self._stalled("a sample arrived late by", age, wall)
-        self.stall_since = None  # a fresh sample ends a stall
+            return self._stalled("a sample arrived late by", age, wall, wall - age)
         return None
 
     def command(self, ns: int, wall: float) -> tuple[str, str] | None:
@@ -260,7 +270,7 @@ class LoopMonitor:
         lat = self._age(ns, wall)
         if lat > self.stall:
             self.latencies.append(lat)
-            return self._stalled("a command left its sample's time by", lat, wall)
+            return self._stalled("a command left its sample's time by", lat, wall, wall - lat)
         return self._push(lat)
 
     def _push(self, lat: float) -> tuple[str, str] | None:
@@ -285,7 +295,8 @@ class LoopMonitor:
             return None
         behind = gap - self.last_gap
         if behind > self.stall:
-            return self._stalled("no command for", behind, ns * 1e-9 + (self.offset or 0.0))
+            now = ns * 1e-9 + (self.offset or 0.0)
+            return self._stalled("no command for", behind, now, now - behind)
         lat = behind + (self.recent[(self.count - 1) % self.window] if self.count else 0.0)
         return self._push(lat)
 
