@@ -59,6 +59,9 @@ __all__ = ["Command", "Fault", "Trip", "Note", "Action", "Guard", "Mixer", "SOUR
 #: run that stops keeps braking it until then (at most :data:`STOP_TIMEOUT`), so the command
 #: left for it to keep is a static one, not one frozen in the middle of a move.
 REST_SPEED, REST_TIME, STOP_TIMEOUT = 0.05, 0.2, 1.5
+#: At rest this long [s], the command in force gives the model's static error (the brake
+#: adds it): sooner than REST_TIME, for a loop that went slow just after the arm settled.
+BIAS_REST_TIME = 0.05
 
 #: The contributions, in the order of their index k.
 SOURCES = ("inverse_dynamics", "feedback", "learning")
@@ -157,7 +160,9 @@ class Mixer:
         self.brake_q = np.zeros(self.n)
         self.brake_from = np.zeros(self.n)
         self.brake_at = 0.0
-        self.static_bias = np.zeros(self.n)  # the last settled homing's static error [N·m]
+        #: the model's static error [N·m]: the command that held the arm at rest, less the
+        #: model's gravity there (the latest rest, or a settled homing)
+        self.static_bias = np.zeros(self.n)
         self.engaged_at: float | None = None  # wall time of the first command [s]
         self.armed = guard is None  # hardware: commands only once the manager runs phases
         self.homing = False  # the phase prepared is a homing move
@@ -193,8 +198,11 @@ class Mixer:
 
     def homed(self) -> None:
         """The arm settled at q_d(0) under the homing law: hold that command until the
-        trial starts."""
+        trial starts. The homing phase is over: its window closes (the arm is at rest, and
+        the next phase's preparation, a burst of the nodes' work, is no stall of a moving
+        arm's loop; measured: 54 + 19 + 190 + 60 ms of callbacks after a settle)."""
         self.keep_last = True
+        self.window = (0, 0)
         if self.state is not None:
             self.static_bias = self.last_tau - self.gravity(self.state[1])
 
@@ -213,6 +221,13 @@ class Mixer:
             self.wall = time_of(wall, now)
             still = bool(np.all(np.abs(v) < REST_SPEED))
             self.rest_since = (self.rest_since or self.wall) if still else None
+            if self.braking is None and self.engaged_at is not None and \
+                    self.at_rest(hold=BIAS_REST_TIME):
+                # At rest, the command in force is what holds the arm where it is: its
+                # difference from the model's gravity is the model's static error, which
+                # the brake adds (a soft brake on gravity alone let an arm 20 % heavier
+                # than its model sag 0.5-0.85 rad, once onto a stop).
+                self.static_bias = self.last_tau - self.gravity(q)
             if self.braking is not None:
                 return self._emit(ns, self.brake_effort()) if ns > self.last_ns else []
             late = self.guard.monitor.state(ns, self.wall)  # (the offset learns from all)
