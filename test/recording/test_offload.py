@@ -64,6 +64,7 @@ def test_recorder_death_leaves_a_recoverable_bag(tmp_path: Path) -> None:
     worker = BagWriterProcess()
     tr = synth.make_trial(0, n_samples=2000)
     _write(worker, tmp_path / "bag", tr, batch=50).flush()
+    worker.sent()
     worker.out.close()  # the pipe's end, as when the recorder is SIGKILLed
     assert worker.proc.wait(timeout=30) == 0
     worker.inp.close()

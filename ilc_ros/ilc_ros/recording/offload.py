@@ -3,7 +3,10 @@
 The recorder node takes messages and hands them over in batches through a pipe; a
 child process (``python -m ilc_ros.recording.offload``, no ROS in it) does the MCAP
 framing and zstd compression, on the other core. In the composed layout that keeps
-the bag writing (about 6 µs a message, measured) off the graph's one thread.
+the bag writing (about 6 µs a message, measured) off the graph's one thread. Nothing the
+recorder hands over waits for the child either: a thread of the recorder's feeds the pipe
+(a pipe that a slow child let fill would block the thread closing the arm's loop until
+the child caught up). Opening and closing a bag are waited for; they come between phases.
 
 Crash safety is the writer's own: if the recorder dies, the child reads end-of-file,
 writes the chunk it holds and exits without finishing the bag, which the runner then
@@ -21,9 +24,11 @@ child ends in a traceback: its errors are answers.
 from __future__ import annotations
 
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 from collections.abc import Collection, Mapping
 from multiprocessing.connection import Connection
 from pathlib import Path
@@ -54,13 +59,21 @@ class BagWriterProcess:
         os.close(from_child_w)
         self.out = Connection(to_child_w, readable=False)
         self.inp = Connection(from_child_r, writable=False)
+        #: requests on their way to the child, in order (None ends the feeder)
+        self.outbox: queue.Queue[tuple[Any, ...] | None] = queue.Queue()
+        self.lost: OSError | None = None  #: why the pipe took no more, if it did not
+        self.feeder = threading.Thread(target=self._feed, name="bag feeder", daemon=True)
+        self.feeder.start()
         #: the child's report that the open bag's writing stopped, once it came
         self.failure: str | None = None
+        # Ready when it answers: its start (imports, a second of CPU) is over before the
+        # arm moves, not competing with the homing's loop on a CPU-capped host.
+        self.call("ping")
 
     def call(self, *request: Any) -> Any:
         """Send ``request`` and return the child's answer; raises :class:`BagError`."""
+        self._post(request)
         try:
-            self.out.send(request)
             while True:  # a failure report may come before the answer
                 if not self.inp.poll(REPLY_TIMEOUT):
                     raise BagError(f"the bag writer process did not answer {request[0]!r} "
@@ -87,10 +100,28 @@ class BagWriterProcess:
             it is gone.
         """
         self.check()
-        try:
-            self.out.send(request)
-        except OSError as exc:
-            raise self._gone(exc) from exc
+        self._post(request)
+
+    def _post(self, request: tuple[Any, ...]) -> None:
+        if self.lost is not None:
+            raise self._gone(self.lost)
+        self.outbox.put(request)
+
+    def _feed(self) -> None:
+        """The feeder thread: the requests to the pipe, blocking there if the child lags."""
+        while (request := self.outbox.get()) is not None:
+            try:
+                if self.lost is None:
+                    self.out.send(request)
+            except OSError as exc:  # the child is gone: told at the next request
+                self.lost = exc
+            finally:
+                self.outbox.task_done()
+        self.outbox.task_done()
+
+    def sent(self) -> None:
+        """Wait until every request so far is in the pipe."""
+        self.outbox.join()
 
     def check(self) -> None:
         """Raise the child's failure report, if one came (a poll: no wait)."""
@@ -110,6 +141,8 @@ class BagWriterProcess:
 
     def stop(self) -> None:
         """Let the child finish what it holds and exit."""
+        self.outbox.put(None)
+        self.feeder.join(timeout=REPLY_TIMEOUT)
         self.out.close()
         try:
             self.proc.wait(timeout=REPLY_TIMEOUT)
@@ -135,6 +168,8 @@ class OffloadedBag:
         self.counts: dict[str, int] = {}
         self._queue: list[tuple[str, bytes, int, int]] = []
         # reserve: bytes the child holds back beside the bag (reserve.py), from the first
+        # Waited for: the recorder is ready for a trial once its bag is open (the child
+        # opening it as the trial began took the CPU the trial needed, under a cap).
         worker.call("open", str(path), dict(topics), config_yaml, list(latched), trial,
                     reserve)
 
@@ -194,6 +229,8 @@ class _Server:
             pass  # the recorder is gone: end-of-file comes next
 
     def answer(self, op: str, args: list[Any]) -> Any:
+        if op == "ping":
+            return None
         if op == "open":
             return self.open(*args)
         if op == "close":
