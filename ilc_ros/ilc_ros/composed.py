@@ -46,8 +46,10 @@ def main(args: list[str] | None = None) -> int:
     mode = registry.TRAJECTORY if "--trajectory" in argv else \
         "hardware" if "--hardware" in argv else "sim"
     classes = _classes(mode, "--record" in argv, "--live" in argv)
-    if mode != registry.TRAJECTORY:  # (a JointTrajectoryController closes that loop)
-        _local.install(topics.SERVED_HARDWARE if mode == "hardware" else topics.SERVED_SIM)
+    if mode == "hardware":  # the arm's stream: one DDS reader for the nodes here
+        _local.install(topics.SERVED_HARDWARE, bridged=(topics.JOINT_STATES,))
+    elif mode != registry.TRAJECTORY:  # (a JointTrajectoryController closes that loop)
+        _local.install(topics.SERVED_SIM)
     return nodes_main(classes, argv, banner="composed graph")
 
 

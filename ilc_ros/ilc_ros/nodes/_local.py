@@ -17,6 +17,12 @@ adds the subscribers here, so the handshake's links read as before; ``ros2 topic
 lists only the outside readers. A process that serves a topic is its only source: a
 message from another process on that topic (a second plant, a fuzzer) is not read by the
 nodes here, nor recorded by a recorder among them.
+
+A *bridged* topic is the other way round: its source is outside (a real arm's
+``/joint_states``), and one DDS reader (:func:`bridge`) hands each message to the nodes
+here through the same queue. Four readers of the arm's stream in one process cost four
+takes and four executor callbacks a sample; most of the composed hardware graph's CPU was
+the executor's own (py-spy, docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -29,7 +35,8 @@ from rclpy.node import Node
 from rclpy.serialization import serialize_message
 from rclpy.task import Future
 
-__all__ = ["LocalBus", "BUS", "install", "ServedPublisher", "LocalSubscription", "Waker"]
+__all__ = ["LocalBus", "BUS", "install", "bridge", "ServedPublisher", "LocalSubscription",
+           "Waker"]
 
 Handler = Callable[[bytes], None]
 
@@ -43,9 +50,10 @@ class LocalBus:
         The topics whose only publishers are nodes of this process.
     """
 
-    def __init__(self, served: Iterable[str]) -> None:
+    def __init__(self, served: Iterable[str], bridged: Iterable[str] = ()) -> None:
         self.served = frozenset(served)
-        self.handlers: dict[str, list[Handler]] = {t: [] for t in self.served}
+        self.bridged = frozenset(bridged)  #: topics fed from DDS by one reader (bridge)
+        self.handlers: dict[str, list[Handler]] = {t: [] for t in self.served | self.bridged}
         self.queue: deque[tuple[Handler, bytes]] = deque()
         #: called on each post: the spin loop ends the executor's wait with it, so that a
         #: sample published inside an executor callback is delivered at once
@@ -53,7 +61,7 @@ class LocalBus:
 
     def carries(self, topic: str) -> bool:
         """Whether ``topic`` is delivered in process."""
-        return topic in self.served
+        return topic in self.served or topic in self.bridged
 
     def subscribe(self, topic: str, handler: Handler) -> None:
         """Call ``handler(cdr)`` for each message posted on ``topic`` (a served one)."""
@@ -136,8 +144,24 @@ class Waker:
 BUS: LocalBus | None = None
 
 
-def install(served: Iterable[str]) -> LocalBus:
-    """Make the nodes created from now on deliver ``served`` in process."""
+def install(served: Iterable[str], bridged: Iterable[str] = ()) -> LocalBus:
+    """Make the nodes created from now on deliver ``served`` (and ``bridged``, see
+    :func:`bridge`) in process."""
     global BUS
-    BUS = LocalBus(served)
+    BUS = LocalBus(served, bridged)
     return BUS
+
+
+def bridge(node: Node, msg_types: dict[str, Any], qos: Any) -> list[Any]:
+    """One raw DDS reader per bridged topic of :data:`BUS`, on ``node``, posting each
+    message to the nodes here (none without subscribers); the subscriptions."""
+    bus = BUS
+    if bus is None:
+        return []
+    subs = []
+    for topic in sorted(bus.bridged):
+        if bus.subscribers(topic):
+            subs.append(Node.create_subscription(  # (rclpy's own: not fed from the bus)
+                node, msg_types[topic], topic, lambda data, t=topic: bus.post(t, data), qos,
+                raw=True))
+    return subs
