@@ -52,6 +52,11 @@ MODES = ("lockstep", "realtime", "hardware")
 #: 40-50 µs (see spin_nodes).
 WAKE_GUARD = 3e-4
 
+#: ``ILC_TRACE_SLOW_MS=20``: log every callback that runs longer than that [ms], with its
+#: name. In the composed layout every node shares one thread, so a slow callback of any
+#: node delays the arm's command; this says which one (docs/benchmarks.md).
+TRACE_SLOW = float(os.environ.get("ILC_TRACE_SLOW_MS", "0") or 0) * 1e-3
+
 #: Samples, efforts, commands, clock: reliable (lockstep loses nothing), volatile, like
 #: ros2_control's broadcasters and command subscribers (SystemDefaultsQoS). A reliable
 #: KEEP_LAST writer drops what a slow reader has not acknowledged once its history is
@@ -134,11 +139,34 @@ class IlcNode(Node):
         """rclpy's subscription; a ``raw`` one to a topic this process serves is fed in
         process instead (:mod:`ilc_ros.nodes._local`)."""
         bus = _local.BUS
+        callback = self.traced(topic, callback)
         if bus is None or not raw or not bus.carries(topic):
             return super().create_subscription(msg_type, topic, callback, qos_profile,
                                                raw=raw, **kwargs)
         bus.subscribe(topic, callback)
         return _local.LocalSubscription(self, topic)
+
+    def create_timer(self, period: float, callback: Callable[[], None],  # type: ignore[override]
+                     *args: Any, **kwargs: Any) -> Timer:
+        """rclpy's timer, its callback traced with :data:`TRACE_SLOW`."""
+        return super().create_timer(period, self.traced(f"timer {period:g} s", callback),
+                                    *args, **kwargs)
+
+    def traced(self, what: str, callback: Callable[..., None]) -> Callable[..., None]:
+        """``callback``, logging each call over :data:`TRACE_SLOW` (unchanged if unset)."""
+        if TRACE_SLOW <= 0:
+            return callback
+        name = getattr(callback, "__qualname__", repr(callback))
+
+        def timed(*args: Any) -> None:
+            t0 = time.perf_counter()
+            try:
+                callback(*args)
+            finally:
+                if (dt := time.perf_counter() - t0) > TRACE_SLOW:
+                    self.get_logger().warn(f"slow callback: {name} on {what}: "
+                                           f"{1e3 * dt:.1f} ms")
+        return timed
 
     def wake_spin(self) -> None:
         """End the executor's current wait: a callback gave this node a new deadline."""
@@ -210,7 +238,7 @@ def untaken(data: bytes) -> None:
 BUS_BURST = 400
 
 
-def spin_nodes(nodes: Sequence[IlcNode]) -> int:
+def spin_nodes(nodes: Sequence[IlcNode], handled: int = 0) -> int:
     """Spin ``nodes`` on one EventsExecutor until every node has finished.
 
     ``EventsExecutor.spin()`` is broken in this rclpy wheel (it busy-loops and dispatches
@@ -226,7 +254,8 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
     or busy-waits: under SCHED_FIFO a loop that does not sleep loses 50 ms of every
     second to the kernel's starvation guard, and ``RLIMIT_RTTIME`` kills it after a few
     seconds (:mod:`ilc_ros.realtime`). :class:`~ilc_ros.realtime.IdleGuard` makes the
-    thread block once per period even when it is late.
+    thread block once per period even when it is late. A Ctrl-C or SIGTERM beyond the
+    ``handled`` ones so far raises KeyboardInterrupt here, between callbacks.
 
     Returns
     -------
@@ -242,6 +271,8 @@ def spin_nodes(nodes: Sequence[IlcNode]) -> int:
         bus.notify = _WAKER.wake
     try:
         while rclpy.ok() and any(n.exit_code is None for n in nodes):
+            if _SIGNALS[0] > handled:  # (the signals an earlier spin ended on are not)
+                raise KeyboardInterrupt
             if bus is not None and bus.queue:
                 # Lockstep's chain runs here sample after sample; in bursts, so that the
                 # executor still sees DDS (events, timers, the recorder's taps).
@@ -310,6 +341,7 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
     # the effort mixer must still publish the arm's last command while it is destroyed.
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     signal.signal(signal.SIGTERM, _interrupt)
+    signal.signal(signal.SIGINT, _interrupt)
     if banner:
         rclpy.logging.get_logger("ilc_ros").info(f"{banner}, {sched}")
     nodes: list[IlcNode] = []
@@ -317,6 +349,7 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
     try:
         for factory in factories:
             nodes.append(factory())
+        _local.bridge(nodes[0], {topics.JOINT_STATES: JointState}, STATE_QOS)
         code = spin_nodes(nodes)
     except IlcConfigError as exc:
         rclpy.logging.get_logger("ilc_ros").fatal(f"bad parameter {exc}")
@@ -331,7 +364,7 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
                 if n not in busy:
                     n.finish(0)
             with contextlib.suppress(KeyboardInterrupt, ExternalShutdownException):
-                spin_nodes(nodes)
+                spin_nodes(nodes, handled=_SIGNALS[0])
     finally:
         for node in nodes:
             if node.rejected:
@@ -341,9 +374,16 @@ def nodes_main(factories: Sequence[Callable[[], IlcNode]], args: list[str] | Non
     return code
 
 
+#: Ctrl-C and SIGTERM received so far: counted by the handler, acted on by the spin loop.
+_SIGNALS = [0]
+
+
 def _interrupt(signum: int, frame: object) -> None:
-    """SIGTERM ends a node as Ctrl-C does: through its ``finally``."""
-    raise KeyboardInterrupt
+    """SIGINT and SIGTERM end the nodes through their ``finally``: counted here and raised
+    as KeyboardInterrupt by :func:`spin_nodes` between callbacks, never inside one (raised
+    where it struck, it cut the recorder's drain in half and logged a FATAL line)."""
+    _SIGNALS[0] += 1
+    _WAKER.wake()
 
 
 def run(factory: Callable[[], IlcNode]) -> None:
