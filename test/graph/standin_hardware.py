@@ -51,6 +51,7 @@ import rclpy
 from ilc_ros.core.config import validate_config
 from ilc_ros.core.experiment import build_model, build_plant
 from ilc_ros.core.plant import Plant
+from ilc_ros.realtime import lock_memory
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -83,6 +84,7 @@ CHUNK = 1e-3  # s: the contact's integration chunk near a stop (see StoppedPlant
 ON_STOP = 1e-4  # rad: a joint this close to its stop and
 ON_STOP_SPEED = 0.01  # rad/s this slow rests on it (StoppedPlant._side)
 WRITE_EVERY = 0.5  # s between rewrites of --record
+LATE_LISTED = 0.02  # s: a cycle this late is listed in the record's late_cycles
 
 #: The project's stand-in, one the project has never seen (its own payload, link masses,
 #: friction and armature, and a start far from q_d(0)) and a heavy one (a 90 g payload
@@ -389,6 +391,8 @@ class ArmCore:
         self.contact_time = 0.0
         self.now = 0.0
         self.max_late = 0.0  # s: the latest a cycle ran after its time (main's loop)
+        self.late: list[dict[str, float]] = []  # cycles over LATE_LISTED late (main's loop)
+        self.trace: list[list[float]] | None = None  # t, q, v, command per state (--trace)
         self.end = ""  # why the loop ended: seconds, shutdown (SIGINT/SIGTERM), SIGINT
 
     def command(self, data: Sequence[float], now: float) -> None:
@@ -431,6 +435,8 @@ class ArmCore:
               ) -> int:
         q, v = self.arm.measure()
         index = self.published
+        if self.trace is not None:
+            self.trace.append([self.now, *q, *v, *self.cmd])
         publish(index, q, v, self.arm.last_effort)
         self.published += 1
         return index
@@ -502,6 +508,7 @@ class ArmCore:
             "started_wall": self.started_wall, "time": round(self.now, 6), "final": final,
             "end": self.end if final else None,
             "max_cycle_lateness": round(self.max_late, 6),
+            "late_cycles": self.late,
             "states_published": self.published,
             "first_command_time": self.first_command,
             "commands_received": self.received,
@@ -581,12 +588,21 @@ def main() -> None:
                          "for a negative first value")
     ap.add_argument("--record", type=Path, default=None, metavar="FILE",
                     help="write the arm's record (JSON) here, every 0.5 s and at exit")
+    ap.add_argument("--trace", type=Path, default=None, metavar="FILE",
+                    help="at exit, write every state read (t, q, v, the command in force) "
+                         "to this .npy file")
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
     a = ap.parse_args()
     try:
         core = ArmCore(a.rate, a.variant, a.cycle, a.hard_stops, a.limp, a.start)
     except ValueError as exc:
         ap.error(str(exc))
+    if a.trace is not None:
+        core.trace = []
+    # A controller manager's loop keeps its pages in RAM; a stand-in whose pages the
+    # kernel paged out (DAMON here) froze for 58-416 ms at a time, and the graph was
+    # blamed for the arm's own stall.
+    lock_memory()
     rclpy.init()
     node = StandInArm(core, time.perf_counter())
     ex = SingleThreadedExecutor()
@@ -607,7 +623,11 @@ def main() -> None:
                 ex.spin_once(timeout_sec=rem)
             now = t_next - t0
             # the arm's own lateness: a starved stand-in would blur what the test judges
-            core.max_late = max(core.max_late, time.perf_counter() - t_next)
+            late = time.perf_counter() - t_next
+            core.max_late = max(core.max_late, late)
+            if late > LATE_LISTED and len(core.late) < MAX_LISTED:
+                core.late.append({"time": round(now, 4), "late": round(late, 4),
+                                  "wall": round(time.time(), 4)})
             node.tick(now)
             if a.record is not None and now >= next_write:
                 core.write(a.record)
@@ -623,6 +643,8 @@ def main() -> None:
         # rclpy's handlers turn SIGINT and SIGTERM into a shutdown, which ends up here
         if a.record is not None:
             core.write(a.record, final=True)
+        if core.trace is not None:
+            np.save(a.trace, np.asarray(core.trace))
         node.destroy_node()
         rclpy.try_shutdown()
 

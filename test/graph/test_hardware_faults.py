@@ -47,6 +47,7 @@ def _arm(tmp_path: Path, ros_graph: dict[str, str], *args: str) -> Iterator[Path
     proc = subprocess.Popen(
         [*arm_priority(), sys.executable, str(STANDIN), "--rate", "200", "--seconds", "600",
          "--cycle", "ruw", "--hard-stops", "--record", str(rec), "--tag", str(tmp_path),
+         "--trace", str(tmp_path / "arm_trace.npy"),
          *args],
         env=dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros")), stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
@@ -230,9 +231,6 @@ def test_the_calibration_refuses_a_host_capped_at_35_percent(tmp_path: Path,
     assert doc["commands_received"] == 0  # refused before the arm moved
 
 
-@pytest.mark.xfail(strict=False, reason="known shortfall (issue 20, open): in 2 of 7 runs at "
-                   "60 % on the development VM the host was accepted and the homing ran away "
-                   "before the monitor braked (1 strike at 1.8 rad/s; once 7 up to 8.5)")
 def test_a_graph_capped_at_60_percent_keeps_the_arm_safe(tmp_path: Path,
                                                           ros_graph: dict[str, str]) -> None:
     """The calibration may accept this host (the graph needs about a third of a core): then
@@ -244,6 +242,8 @@ def test_a_graph_capped_at_60_percent_keeps_the_arm_safe(tmp_path: Path,
         code, stdout, stderr = _finish(_runner(out, ros_graph, "--iterations", "1",
                                                "--duration", "4", preexec=cg.enter))
     doc = _record(rec)
+    shown = ("calibration", "trial ", "error: ", "real time", "warning")
+    print("\n".join(ln for ln in (stdout + stderr).splitlines() if ln.startswith(shown)))
     _assert_safe(doc)
     assert code in (0, 1), stdout + stderr
     if code == 1:
