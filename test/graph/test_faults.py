@@ -71,12 +71,21 @@ def test_node_rejects_a_wrongly_typed_parameter(tmp_path: Path,
     assert "Traceback" not in text
 
 
-def test_ctrl_c_stops_everything(tmp_path: Path, ros_graph: dict[str, str]) -> None:
+def _ignore_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+@pytest.mark.parametrize("inherited", ["default", "ignored"])
+def test_ctrl_c_stops_everything(inherited: str, tmp_path: Path,
+                                 ros_graph: dict[str, str]) -> None:
+    """Also when SIGINT came ignored, as a shell starts a background job (the run went
+    on, nodes and all, until the test killed it)."""
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [PYTHON, str(RUNNER), "--mode", "lockstep", "--config", PAPER, "--iterations", "3",
          "--duration", "20", "--out", str(out), "--no-record"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_graph, cwd=ROOT)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ros_graph, cwd=ROOT,
+        preexec_fn=_ignore_sigint if inherited == "ignored" else None)
     try:
         assert _wait_for(lambda: (out / "memory" / "trial_0000.npy").exists(), 60)
         proc.send_signal(signal.SIGINT)

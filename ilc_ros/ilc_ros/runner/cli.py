@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import signal
 import sys
 import time
 from pathlib import Path
@@ -27,6 +28,9 @@ __all__ = ["main", "parse_args", "MODES"]
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
+    # Ctrl-C (SIGINT) stops the run even where it was inherited ignored: a shell starts a
+    # background job so, and Python then keeps ignoring it (the run went on, nodes and all).
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     opts = parse_args(argv)
     try:
         from ilc_ros.live.progress import check_live
