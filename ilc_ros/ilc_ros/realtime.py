@@ -25,7 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["MAX_BUSY", "MIN_IDLE", "NODE_RTTIME_US", "IdleGuard", "MachineLimits",
-           "apply_priority", "drop_priority", "lock_memory", "sleep_until"]
+           "apply_priority", "cpu_share", "cpu_throttling", "drop_priority", "lock_memory",
+           "sleep_until"]
 
 #: A SCHED_FIFO thread that did not block for :data:`MAX_BUSY` sleeps this long [s], so
 #: that it never runs a whole second without blocking (RLIMIT_RTTIME) and normal tasks
@@ -289,3 +290,65 @@ class MachineLimits:
                 "fifo_permitted": self.fifo_permitted, "cpus": self.cpus,
                 "damon_pageout": self.pageout,
                 "rt_priority": priority if self.fifo_permitted else 0}
+
+
+def _cpu_cgroups(cgroup_file: Path, root: Path) -> list[tuple[float, Path]]:
+    """``(quota [cores], directory)`` of every CPU cgroup this process is in, up to each
+    hierarchy's root (cgroup v1 ``cpu.cfs_quota_us`` or v2 ``cpu.max``; inf: no quota)."""
+    try:
+        lines = cgroup_file.read_text().splitlines()
+    except OSError:
+        return []
+    found = []
+    for line in lines:
+        _, controllers, path = line.split(":", 2)
+        if controllers and "cpu" not in controllers.split(","):
+            continue
+        bases = [root / d for d in ("cpu", "cpu,cpuacct", "cpuacct,cpu")] if controllers \
+            else [root]
+        for base in bases:
+            here = base / path.lstrip("/")
+            while here != base.parent and base in [here, *here.parents]:
+                found.append((_quota(here), here))
+                here = here.parent
+    return found
+
+
+def _quota(d: Path) -> float:
+    try:
+        if (d / "cpu.max").exists():
+            quota, period = (d / "cpu.max").read_text().split()
+            return float("inf") if quota == "max" else float(quota) / float(period)
+        quota_us = float((d / "cpu.cfs_quota_us").read_text())
+        period_us = float((d / "cpu.cfs_period_us").read_text())
+    except (OSError, ValueError):
+        return float("inf")
+    return float("inf") if quota_us <= 0 else quota_us / period_us
+
+
+def cpu_share(cgroup_file: Path = Path("/proc/self/cgroup"),
+              root: Path = Path("/sys/fs/cgroup")) -> float:
+    """The CPU this process may have, in cores: its cgroup's quota (v1 ``cfs_quota_us``
+    or v2 ``cpu.max``, the tightest up the hierarchy), else 1 (the composed graph runs on
+    one thread)."""
+    return min([1.0, *(q for q, _ in _cpu_cgroups(cgroup_file, root))])
+
+
+def cpu_throttling(cgroup_file: Path = Path("/proc/self/cgroup"),
+                   root: Path = Path("/sys/fs/cgroup")) -> tuple[int, int]:
+    """``(periods, throttled)`` so far of the tightest CPU quota over this process: the
+    quota periods in which its cgroup ran, and those in which it ran out of quota and
+    waited (``cpu.stat``'s ``nr_periods``, ``nr_throttled``); (0, 0) without a quota.
+
+    A starved quota shows here first: a throttled process does less per wake-up, so its
+    own CPU time understates what it would use, but every period it ran out is counted.
+    """
+    limited = [(q, d) for q, d in _cpu_cgroups(cgroup_file, root) if q != float("inf")]
+    if not limited:
+        return 0, 0
+    try:
+        text = (min(limited, key=lambda x: x[0])[1] / "cpu.stat").read_text()
+        counts = dict(line.split()[:2] for line in text.splitlines() if line.strip())
+        return int(counts.get("nr_periods", 0)), int(counts.get("nr_throttled", 0))
+    except (OSError, ValueError):
+        return 0, 0

@@ -40,6 +40,17 @@ def test_a_perfect_loop_is_all_on_time_without_jitter() -> None:
     assert r["skipped_samples"] == r["stalls"] == 0 and r["answered_fraction"] == 1.0
 
 
+def test_throttling_counts_from_the_first_sample_on() -> None:
+    counts = iter([(1000, 400), (1300, 460)])  # (periods, throttled): at sample 0, at report
+    s = TickStats(P_NS, 100)
+    s.throttling = lambda: next(counts)
+    _loop(s, 100, 2e-4)
+    assert s.report()["throttled_fraction"] == pytest.approx(60 / 300)
+    unhooked = TickStats(P_NS, 100)
+    _loop(unhooked, 100, 2e-4)
+    assert unhooked.report()["throttled_fraction"] == 0.0  # no quota known: none ran out
+
+
 def test_no_answer_is_never_on_time() -> None:
     s = TickStats(P_NS, 100)
     _loop(s, 50, None)

@@ -172,8 +172,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "engage_ramp": Key("float", 0.25, "hardware: the first commands ramp in from zero "
                            "over this long [s]", lo=0.0),
         "calibration": Key("float", 3.0, "hardware: before the arm moves, a real-time trial "
-                           "this long on a simulated arm measures the host's latency; 0 skips "
-                           "it [s]", lo=0.0),
+                           "this long on a simulated arm, at 1.5 times trial.rate, measures "
+                           "the host's latency and CPU margin; 0 skips it [s]", lo=0.0),
     },
     "graph": {
         "step_timeout": Key("float", 10.0, "lockstep: plant waits this long for a command [s]",

@@ -17,6 +17,7 @@ at q_d(0), start, steps, end) for the plant node, which only converts and publis
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any, Literal
 
 import numpy as np
@@ -195,16 +196,22 @@ class SimSession:
         self.loop: LockstepLoop | RealtimeLoop | None = None
         #: (n,) [N·m]: the actuators' limits, which :func:`check_command` checks against
         self.effort_limit = np.full(plant.n, np.inf)
+        #: the host's CPU quota counters for a real-time trial's figures
+        #: (:attr:`ilc_ros.core.timing.TickStats.throttling`)
+        self.throttling: Callable[[], tuple[int, int]] | None = None
 
     @classmethod
-    def from_config(cls, cfg: dict[str, Any], lockstep: bool) -> SimSession:
+    def from_config(cls, cfg: dict[str, Any], lockstep: bool,
+                    throttling: Callable[[], tuple[int, int]] | None = None) -> SimSession:
         """The arm of ``plant.*`` at ``trial.rate``, ``robot.effort_limit`` and
         ``graph.step_timeout`` of a validated config (relative paths from
-        ``cfg['config_dir']``)."""
+        ``cfg['config_dir']``), with the host's ``throttling`` counters (see
+        :attr:`throttling`)."""
         period_ns = round(1e9 / cfg["trial"]["rate"])
         plant = build_plant(cfg, build_model(cfg), period_ns * 1e-9)
         sim = cls(plant, period_ns, lockstep, float(cfg["graph"]["step_timeout"]))
         sim.effort_limit = np.asarray(cfg["robot"]["effort_limit"], dtype=np.float64)
+        sim.throttling = throttling
         return sim
 
     @property
@@ -259,6 +266,7 @@ class SimSession:
             lead = (tr.start_ns - wall_ns) * 1e-9
             self.loop = RealtimeLoop(self.plant, tr.start_ns, tr.period_ns, tr.n_samples,
                                      now + max(lead, 0.0))
+            self.loop.stepper.stats.throttling = self.throttling
         return True
 
     def stamp(self, i: int) -> int:

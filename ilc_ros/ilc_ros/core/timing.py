@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -98,6 +99,10 @@ class TickStats:
         self.checked = 0
         self.skips: list[tuple[int, int]] = []
         self.cpu0: tuple[float, float] | None = None  # (process CPU, wall) at the first sample
+        #: ``() -> (periods, throttled)`` of the process's CPU quota so far (the host's
+        #: :func:`ilc_ros.realtime.cpu_throttling`; the core reads no OS files), or None
+        self.throttling: Callable[[], tuple[int, int]] | None = None
+        self.throttle0 = (0, 0)
 
     def stamp(self, i: int) -> int:
         """Stamp [ns] of sample ``i``."""
@@ -113,6 +118,7 @@ class TickStats:
             self.pub_wall[i] = wall
             if self.cpu0 is None:
                 self.cpu0 = (time.process_time(), time.perf_counter())
+                self.throttle0 = self.throttling() if self.throttling else (0, 0)
 
     def answer(self, ns: int, wall: float) -> None:
         """The command for sample ``ns`` [ns] arrived at ``wall`` [s] (the first counts)."""
@@ -162,7 +168,9 @@ class TickStats:
             ``stall_period_s`` (stalls of 10 ms or more recurring at a fixed period, see
             :func:`stall_period`; None if they do not), ``cpu_fraction`` (CPU time of the
             whole process per second of wall time since the first sample: of a composed
-            graph, what the graph costs this host).
+            graph, what the graph costs this host), ``throttled_fraction`` (of the CPU
+            quota's periods since the first sample in which the process ran out of quota;
+            0 without a quota).
         """
         sent = ~np.isnan(self.pub_wall)
         if np.count_nonzero(sent) < 3:
@@ -180,7 +188,15 @@ class TickStats:
                 "longest_stalls": [list(x) for x in
                                    sorted(self.skips, key=lambda x: -x[1])[:10]],
                 "stall_period_s": self.stall_period(),
-                "cpu_fraction": self._cpu_fraction()}
+                "cpu_fraction": self._cpu_fraction(),
+                "throttled_fraction": self._throttled_fraction()}
+
+    def _throttled_fraction(self) -> float:
+        if self.throttling is None:
+            return 0.0
+        periods, throttled = self.throttling()
+        periods, throttled = periods - self.throttle0[0], throttled - self.throttle0[1]
+        return throttled / periods if periods > 0 else 0.0
 
     def _cpu_fraction(self) -> float:
         if self.cpu0 is None:

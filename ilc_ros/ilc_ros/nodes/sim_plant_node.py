@@ -1,8 +1,7 @@
 """Simulated arm: the core plant behind ``/joint_states`` and ``/effort_controller/commands``.
 
-The trial protocol (reset at q_d(0), start, steps, end) and the lockstep and real-time loops
-are :class:`ilc_ros.core.simloop.SimSession`'s; this node converts and publishes, with
-``/sim_plant/reset`` (Trigger), ``/sim/true_trajectory`` once a trial, ``/clock`` (lockstep).
+The trial protocol and its loops are :class:`ilc_ros.core.simloop.SimSession`'s; this node
+converts and publishes, with ``/clock`` (lockstep), ``/sim_plant/reset``, the true trajectory.
 """
 
 from __future__ import annotations
@@ -18,7 +17,7 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
+from ilc_ros import realtime, topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.simloop import DONE, SimSession, Step, check_command
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
@@ -34,7 +33,8 @@ class SimPlantNode(IlcNode):
         if self.mode == "hardware":
             raise IlcConfigError("mode", self.mode, "sim_plant_node has no place in hardware mode")
         self.cfg["config_dir"] = str(Path.cwd())
-        self.sim = SimSession.from_config(self.cfg, lockstep=self.mode == "lockstep")
+        self.sim = SimSession.from_config(self.cfg, self.mode == "lockstep",
+                                          realtime.cpu_throttling)  # a starved CPU quota
         self.js_out = JointStateWriter(self.joints)
         self.js_pub = self.create_publisher(JointState, topics.JOINT_STATES, STATE_QOS)
         self.truth = self.create_publisher(Float64MultiArray, topics.TRUE_TRAJECTORY, LATCHED_QOS)
