@@ -55,10 +55,10 @@ plant:
   # column only (trial-0 RMSE 0.0146 / 0.0216 / 0.0260 / 0.0198 rad against the
   # paper's 0.0145 / 0.0217 / 0.0262 / 0.0191), never against the learning result:
   #  * links 20 % heavier than the URDF, inertias likewise (the real arm is ~0.1 kg
-  #    heavier than its URDF: FACTS.md);
+  #    heavier than its URDF: the e-Manual gives 0.70 kg);
   #  * unmodelled joint friction: viscous in N·m·s/rad, larger on joint2, which
   #    carries the arm's weight through its gear, and Coulomb 0.05 N·m, inside the
-  #    0.015-0.11 N·m identified on a real arm (FACTS.md).
+  #    0.015-0.11 N·m identified on a real arm (a third-party study).
   mass_scale: 1.2
   inertia_scale: 1.2
   viscous: [0.12, 0.28, 0.185, 0.15]

@@ -24,6 +24,8 @@ setup(
     install_requires=["setuptools", "numpy", "scipy", "pyyaml", "pin", "matplotlib",
                       "mcap", "mcap-ros2-support", "rosbags", "dask[distributed]", "optuna",
                       "foxglove-sdk"],
+    # the example arms' URDFs (config/ur5.yaml, config/panda.yaml)
+    extras_require={"arms": ["example-robot-data"]},
     zip_safe=True,
     maintainer="ilc_ros developers",
     maintainer_email="ilc_ros@example.com",

@@ -7,7 +7,7 @@ Every trial's per-joint RMSE is recomputed from ``RUN_DIR/bags/trial_XXXX`` (no
 - ``fig3_tracking.png``: the paper's Fig. 3: per joint, desired trajectory, first and last
   trial against time, each with a zoomed inset;
 - ``fig4_rmse.png``: the paper's Fig. 4: RMSE per joint against iteration (log scale), with
-  the paper's Table 2 values;
+  the paper's Table 2 values when the run is its scenario (eq. 33 on four joints);
 - ``feedforward.png``: the feedforward learned by the last trial against the inverse-dynamics
   torque, per joint.
 
@@ -41,7 +41,7 @@ from ilc_ros.recording import (
     trial_index_of,
 )
 from ilc_ros.recording.reader import RMSE_TOPICS, summary_rmse
-from ilc_ros.summary import atomic_write_bytes, table2_lines
+from ilc_ros.summary import atomic_write_bytes, is_paper_scenario, rmse_table_lines
 
 __all__ = ["make_report", "main", "TrialRow", "JOINT_COLOURS"]
 
@@ -75,8 +75,13 @@ def _colour(j: int) -> str:
     return JOINT_COLOURS[j] if j < len(JOINT_COLOURS) else f"C{j}"
 
 
-def _fmt_row(values: Sequence[float] | FloatArray) -> str:
-    return "".join(f"{v:>11.6f}" for v in values)
+def _widths(joints: list[str]) -> list[int]:
+    """Column widths of the per-trial table: 11, or a joint's name and two spaces."""
+    return [max(11, len(j) + 2) for j in joints]
+
+
+def _fmt_row(values: Sequence[float] | FloatArray, widths: list[int]) -> str:
+    return "".join(f"{v:>{w}.6f}" for v, w in zip(values, widths, strict=True))
 
 
 def _zoom_window(t: FloatArray, q_des: FloatArray, q_first: FloatArray, first: int = 0
@@ -168,7 +173,7 @@ def _fig3(first: TrialRecord, last: TrialRecord, k_first: int, k_last: int,
     _save(fig, path)
 
 
-def _fig4(rows: list[TrialRow], joints: list[str], path: Path) -> None:
+def _fig4(rows: list[TrialRow], joints: list[str], path: Path, paper: bool) -> None:
     ok = [r for r in rows if r.rmse is not None]
     k = np.array([r.trial for r in ok])
     e = np.array([r.rmse for r in ok], dtype=np.float64)
@@ -176,7 +181,7 @@ def _fig4(rows: list[TrialRow], joints: list[str], path: Path) -> None:
     ax: Axes = fig.subplots()
     for j, name in enumerate(joints):
         ax.plot(k, e[:, j], "-o", color=_colour(j), ms=4, lw=1.5, label=name)
-    for j in range(min(len(joints), 4)):
+    for j in range(min(len(joints), 4) if paper else 0):  # the paper's figures: its scenario
         ax.plot([0, 10], [PAPER_TABLE2["before"][j], PAPER_TABLE2["after_10"][j]],
                 linestyle="none", marker="D", ms=7, mfc="none", mew=1.3, color=_colour(j),
                 label="paper, Table 2 (k = 0, 10)" if j == 0 else None)
@@ -290,14 +295,17 @@ def make_report(run_dir: Path, out_dir: Path | None = None, *,
 
     say(f"ilc_report: {run_dir}: {len(rows)} trial bags, {len(ok)} readable; "
         f"RMSE recomputed from the bags (q from {first.q_source})")
-    say(f"{'trial':>5}{''.join(f'{j:>11}' for j in joints)}   [rad]  bag")
+    widths = _widths(joints)
+    say(f"{'trial':>5}{''.join(f'{j:>{w}}' for j, w in zip(joints, widths, strict=True))}"
+        "   [rad]  bag")
     for r in rows:
-        vals = _fmt_row(r.rmse) if r.rmse is not None else f"{'-':>11}" * len(joints)
+        vals = _fmt_row(r.rmse, widths) if r.rmse is not None else \
+            "".join(f"{'-':>{w}}" for w in widths)
         say(f"{r.trial:>5}{vals}          {r.status}")
     say("")
-    say("RMSE [rad] against the paper's Table 2:")
-    for line in table2_lines(joints, [{"index": r.trial, "rmse": list(r.rmse)} for r in ok
-                                      if r.rmse is not None]):
+    paper = is_paper_scenario(first.config)
+    for line in rmse_table_lines(joints, [{"index": r.trial, "rmse": list(r.rmse)} for r in ok
+                                          if r.rmse is not None], paper):
         say(line)
     stored = summary_rmse(run_dir)
     common = [(stored[r.trial], r.rmse) for r in ok if r.trial in stored
@@ -312,7 +320,7 @@ def make_report(run_dir: Path, out_dir: Path | None = None, *,
                out / "feedforward.png"]
     atomic_write_bytes(written[0], _csv(rows, joints, sources))
     _fig3(first, last, ok[0].trial, ok[-1].trial, written[1])
-    _fig4(rows, joints, written[2])
+    _fig4(rows, joints, written[2], paper)
     _fig_feedforward(last, ok[-1].trial, written[3])
     say(f"report: {', '.join(str(p) for p in written)}")
     return written

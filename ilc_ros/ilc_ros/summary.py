@@ -20,7 +20,11 @@ from ilc_ros import __version__
 from ilc_ros.core.metrics import PAPER_TABLE2
 
 __all__ = ["RunSummary", "atomic_write_bytes", "save_memory", "load_memory", "table2_lines",
-           "resume_point"]
+           "resume_point", "is_paper_scenario", "rmse_table_lines"]
+
+#: Eq. 33, the trajectory of the paper's Table 2: amplitude [rad] and omega [rad/s] per joint
+PAPER_EQ33 = {"amplitude": (2 * np.pi / 3, np.pi / 4, np.pi / 4, np.pi / 3),
+              "omega": (0.4, 0.6, 1.5, 1.0)}
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -118,16 +122,57 @@ def resume_point(run_dir: Path) -> tuple[int, list[dict[str, Any]]]:
     return k, trials[:k]
 
 
+def is_paper_scenario(cfg: dict[str, Any]) -> bool:
+    """Whether a resolved configuration is the scenario of the paper's Table 2: four joints
+    following eq. 33 (a sine with its amplitudes and frequencies, no phase, no offset).
+    Any other arm or trajectory has no published figures to compare with."""
+    traj = cfg.get("trajectory")
+    if not isinstance(traj, dict) or traj.get("kind") != "sine" \
+            or len(cfg.get("robot", {}).get("joints", [])) != 4:
+        return False
+    try:
+        same = all(np.allclose(np.asarray(traj[k], dtype=float), v, rtol=0, atol=1e-9)
+                   for k, v in PAPER_EQ33.items())
+        still = all(np.allclose(np.asarray(traj.get(k, [0.0] * 4), dtype=float), 0.0)
+                    for k in ("phase", "offset"))
+    except (KeyError, TypeError, ValueError):
+        return False
+    return bool(same and still)
+
+
 def table2_lines(joints: list[str], trials: list[dict[str, Any]]) -> list[str]:
     """Lines comparing trial 0 and trial 10 with the paper's Table 2."""
     by_index = {t["index"]: t for t in trials}
     first, tenth = by_index.get(0), by_index.get(10)
-    lines = [f"{'joint':<10}{'paper before':>14}{'ours trial 0':>14}"
+    w = max(10, 2 + max((len(j) for j in joints), default=0))
+    lines = [f"{'joint':<{w}}{'paper before':>14}{'ours trial 0':>14}"
              f"{'paper after 10':>16}{'ours trial 10':>15}"]
     for j, name in enumerate(joints):
         pb = PAPER_TABLE2["before"][j] if j < 4 else float("nan")
         pa = PAPER_TABLE2["after_10"][j] if j < 4 else float("nan")
         o0 = f"{first['rmse'][j]:.4f}" if first else "-"
         o10 = f"{tenth['rmse'][j]:.4f}" if tenth else "-"
-        lines.append(f"{name:<10}{pb:>14.4f}{o0:>14}{pa:>16.4f}{o10:>15}")
+        lines.append(f"{name:<{w}}{pb:>14.4f}{o0:>14}{pa:>16.4f}{o10:>15}")
+    return lines
+
+
+def rmse_table_lines(joints: list[str], trials: list[dict[str, Any]],
+                     paper: bool) -> list[str]:
+    """The run's RMSE table with its title: beside the paper's Table 2 when ``paper``
+    (:func:`is_paper_scenario`), else trial 0 against the last trial, with the cut."""
+    if paper:
+        return ["RMSE [rad] against the paper's Table 2:", *table2_lines(joints, trials)]
+    if not trials:
+        return ["RMSE [rad]: no trial completed"]
+    by_index = {t["index"]: t for t in trials}
+    first, last = by_index.get(0), by_index[max(by_index)]
+    w = max(10, 2 + max((len(j) for j in joints), default=0))
+    k = last["index"]
+    lines = [f"RMSE [rad], trial 0 and trial {k}:",
+             f"{'joint':<{w}}{'trial 0':>12}{f'trial {k}':>12}{'cut':>9}"]
+    for j, name in enumerate(joints):
+        r0 = float(first["rmse"][j]) if first else float("nan")
+        rk = float(last["rmse"][j])
+        cut = f"{r0 / rk:.1f}x" if first and rk > 0 else "-"
+        lines.append(f"{name:<{w}}{(f'{r0:.5f}' if first else '-'):>12}{rk:>12.5f}{cut:>9}")
     return lines

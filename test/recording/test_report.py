@@ -63,8 +63,9 @@ def test_csv_holds_the_bag_rmse(report: tuple[Path, list[synth.Trial], list[Path
 def test_printed_tables(report: tuple[Path, list[synth.Trial], list[Path], list[str]]) -> None:
     _, trials, _, lines = report
     text = "\n".join(lines)
-    assert "RMSE [rad] against the paper's Table 2:" in text
-    assert "paper before" in text and "ours trial 0" in text
+    # the synthetic run follows no eq. 33: no paper column, trial 0 against the last
+    assert "paper" not in text and "nan" not in text
+    assert "RMSE [rad], trial 0 and trial 2:" in text
     r0 = rmse(trials[0].q_des, trials[0].q_true)
     assert f"{r0[2]:.6f}" in text and f"{r0[2]:.4f}" in text
     assert "summary.json" not in text  # there is none: nothing was compared
@@ -113,7 +114,7 @@ def test_main(run: tuple[Path, list[synth.Trial]], tmp_path: Path,
     run_dir, _ = run
     assert main([str(run_dir), "--out", str(tmp_path / "r")]) == 0
     assert (tmp_path / "r" / "fig4_rmse.png").is_file()
-    assert "Table 2" in capsys.readouterr().out
+    assert "RMSE [rad], trial 0 and trial 2:" in capsys.readouterr().out
     assert main([str(tmp_path / "missing")]) == 2
     (tmp_path / "empty").mkdir()
     assert main([str(tmp_path / "empty")]) == 1

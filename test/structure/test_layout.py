@@ -154,6 +154,10 @@ def test_every_node_file_at_most_150_lines() -> None:
     assert not over, f"node files over {NODE_MAX} lines: {over}"
 
 
+#: What a user of the repository cannot open: the material next to it, and its issue tracker
+OUTSIDE = ("shared/", "ARCHITECTURE", "FACTS.md", "ISSUE #")
+
+
 @pytest.mark.parametrize("where", ["ilc_ros", "config", "scripts", "docs", "README.md",
                                    "CHANGELOG.md"])
 def test_nothing_cites_outside_the_repository(where: str) -> None:
@@ -164,5 +168,5 @@ def test_nothing_cites_outside_the_repository(where: str) -> None:
         and p.suffix in (".py", ".yaml", ".md", ".sh", ".txt", ".urdf", ".xml", "")]
     bad = [f"{p.relative_to(ROOT)}:{i}" for p in files
            for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1)
-           if "shared/" in line or "ARCHITECTURE" in line]
-    assert not bad, f"citations of shared/ or ARCHITECTURE: {bad}"
+           if any(ref in line for ref in OUTSIDE)]
+    assert not bad, f"citations of {OUTSIDE} (material beside the repository): {bad}"

@@ -1,10 +1,11 @@
-"""transport.protocol: typed trial events, their JSON on the wire and back."""
+"""The typed trial events (core.events), their JSON on the wire and back (transport.protocol)."""
 
 from __future__ import annotations
 
 import json
 
 import pytest
+from ilc_ros.core import events
 from ilc_ros.transport import protocol as evt
 
 EVENTS = [
@@ -45,8 +46,15 @@ def test_the_wire_is_the_old_json() -> None:
 
 
 def test_to_msg_is_a_string_message() -> None:
-    msg = evt.Ready(0, node="n").to_msg()
-    assert type(msg).__name__ == "String" and evt.Event.from_msg(msg) == evt.Ready(0, node="n")
+    msg = evt.to_msg(evt.Ready(0, node="n"))
+    assert type(msg).__name__ == "String" and evt.parse_event(msg) == evt.Ready(0, node="n")
+
+
+@pytest.mark.parametrize("ev", EVENTS, ids=lambda e: e.KIND)
+def test_the_core_encodes_what_transport_carries(ev: evt.Event) -> None:
+    assert events.decode(events.encode(ev)) == ev
+    assert evt.to_msg(ev).data == events.encode(ev)
+    assert evt.Prepare is events.Prepare  # one vocabulary: transport re-exports the core's
 
 
 @pytest.mark.parametrize("data", ["", "[1, 2]", "{}", '{"event": "nonsense"}', "not json",

@@ -9,8 +9,8 @@ from enum import Enum
 from typing import Any, Protocol
 
 from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.events import Event
 from ilc_ros.core.trajectory import Knots
-from ilc_ros.transport.protocol import Event
 
 __all__ = ["State", "Clock", "SystemClock", "RunStore", "Send", "PublishPhase", "ResendReference",
            "CallReset", "Log", "Finish", "Action"]

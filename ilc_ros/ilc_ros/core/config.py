@@ -143,8 +143,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                    lo=0.0, positive=True),
     },
     "safety": {
-        # 15 ms: the hold begins within 20 ms of a contributor's death (ISSUE #5), the
-        # 2 ms watchdog tick and a scheduling delay included.
+        # 15 ms: the hold begins within 20 ms of a contributor's death, the 2 ms watchdog
+        # tick and a scheduling delay included.
         "watchdog_timeout": Key("float", 0.015, "realtime: a contributor silent this long "
                                 "while samples flow holds the arm and aborts the trial [s]",
                                 lo=0.0, positive=True),

@@ -1,4 +1,5 @@
-"""Homing a real arm between trials (assumption A2 without a reset service).
+"""Homing a real arm between trials: the paper's assumption A2 (each trial starts at q_d(0),
+at rest) on an arm with no reset service.
 
 A quintic move from where the arm is to the trial's first pose (q_d(0), or where its
 run-up starts: ``trial.run_up``), with zero velocity and acceleration at

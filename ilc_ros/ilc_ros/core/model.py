@@ -8,6 +8,7 @@ OpenManipulator-X gripper fingers are dropped from the arm's dynamics.
 from __future__ import annotations
 
 import os
+import site
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -38,12 +39,18 @@ def resolve_package_uri(uri: str, base_dir: Path | None = None) -> Path:
         pkg, _, rel = uri[len("package://"):].partition("/")
         prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
         prefixes.append(sys.prefix)
+        # cmeel wheels (example-robot-data, the example arms' URDFs) install a prefix of
+        # their own inside site-packages
+        prefixes += [str(Path(p) / "cmeel.prefix") for p in site.getsitepackages()]
         candidates = [Path(p) / "share" / pkg / rel for p in prefixes]
         # Source checkout: <repo>/ilc_ros/ilc_ros/core/model.py -> <repo>/ilc_ros/<rel>
         candidates.append(Path(__file__).resolve().parents[2] / rel)
         for c in candidates:
             if c.is_file():
                 return c
+        if pkg == "example-robot-data":
+            raise IlcModelError(f"cannot resolve {uri}: the example arms' URDFs come with "
+                                "example-robot-data (pip install 'ilc_ros[arms]')")
         raise IlcModelError(f"cannot resolve {uri}: tried {[str(c) for c in candidates]}")
     path = Path(uri)
     if not path.is_absolute() and base_dir is not None:

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from ilc_ros.core import actions as act
+from ilc_ros.core import events as evt
 from ilc_ros.core.actions import Action, Clock, RunStore, State
 from ilc_ros.core.checks import FloatArray, array_crc
 from ilc_ros.core.experiment import Experiment
@@ -27,7 +28,6 @@ from ilc_ros.core.homing import HardwarePhase
 from ilc_ros.core.learning import MemoryBook
 from ilc_ros.core.metrics import score
 from ilc_ros.core.trajectory import Knots
-from ilc_ros.transport import protocol as evt
 
 #: A ``fault`` whose reason starts so is the mixer's brake: the run stops.
 BRAKED = "brake"

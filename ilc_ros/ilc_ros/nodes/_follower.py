@@ -20,7 +20,7 @@ from ilc_ros.core.trial import FeedforwardPacer, Handshake, TrialClock, unmatche
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
 from ilc_ros.transport.cdr import JointStateWriter, cdr_stamp_ns
 from ilc_ros.transport.messages import reference_from_msg
-from ilc_ros.transport.protocol import Event, Prepare, Ready, Start, parse_event
+from ilc_ros.transport.protocol import Event, Prepare, Ready, Start, parse_event, to_msg
 
 __all__ = ["TrialFollower", "FeedforwardFollower"]
 
@@ -67,7 +67,7 @@ class TrialFollower(IlcNode):
         ev = parse_event(msg)
         if isinstance(ev, Prepare):
             if self.handshake.prepare(ev):
-                self.events.publish(Ready(ev.trial, node=self.get_name()).to_msg())
+                self.events.publish(to_msg(Ready(ev.trial, node=self.get_name())))
             else:
                 self.try_ready()
         else:
@@ -115,7 +115,7 @@ class TrialFollower(IlcNode):
                                     f"{exc}")
             return
         self.handshake.confirm(tr)
-        self.events.publish(Ready(tr.trial, node=self.get_name()).to_msg())
+        self.events.publish(to_msg(Ready(tr.trial, node=self.get_name())))
 
 
 class FeedforwardFollower(TrialFollower):

@@ -42,7 +42,7 @@ from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, ru
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 from ilc_ros.recording.reserve import reserve_size
 from ilc_ros.recording.trials import BagFailed, Outcome, TrialBags, recorded_topics
-from ilc_ros.transport.protocol import Ready, Shutdown, parse_event
+from ilc_ros.transport.protocol import Ready, Shutdown, parse_event, to_msg
 
 _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
           "std_msgs/msg/Float64MultiArray": Float64MultiArray, "std_msgs/msg/String": String,
@@ -141,7 +141,7 @@ class BagRecorderNode(IlcNode):
                 self.get_logger().info(f"waiting for publishers of {missing}",
                                        throttle_duration_sec=2.0)
             else:
-                self.events.publish(o.to_msg())
+                self.events.publish(to_msg(o))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -24,9 +24,9 @@ from ilc_ros.core.joints import JointMap
 from ilc_ros.core.mixer import Action, Command, Fault, Trip, build_mixer
 from ilc_ros.core.trial import unmatched
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
+from ilc_ros.transport import protocol as ev_
 from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
 from ilc_ros.transport.protocol import Abort, End, Prepare, Ready, Shutdown, Start, parse_event
-from ilc_ros.transport.protocol import Fault as FaultEvent
 
 #: The contributions' topics, in :data:`ilc_ros.core.mixer.SOURCES` order.
 SOURCES = (topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC)
@@ -100,7 +100,7 @@ class EffortMixerNode(IlcNode):
             self.get_logger().info(f"trial {self.pending}: waiting for {', '.join(missing)}",
                                    throttle_duration_sec=1.0)
             return
-        self.events.publish(Ready(self.pending, node=self.get_name()).to_msg())
+        self.events.publish(ev_.to_msg(Ready(self.pending, node=self.get_name())))
         self.pending = None
 
     def on_state(self, data: bytes) -> None:
@@ -126,11 +126,11 @@ class EffortMixerNode(IlcNode):
                 if self.realtime:  # the plant times its answers with it
                     self.total_pub.publish(self.total.effort(a.ns, a.tau))
             elif isinstance(a, Fault | Trip):  # a Trip: the brake (the run stops)
-                self.events.publish((FaultEvent(
+                self.events.publish(ev_.to_msg(ev_.Fault(
                     -1, source=SOURCES[a.source], reason="watchdog", silent_ms=1e3 * a.silent,
-                    wall_ns=time.time_ns()) if isinstance(a, Fault) else FaultEvent(
+                    wall_ns=time.time_ns()) if isinstance(a, Fault) else ev_.Fault(
                     -1, source=self.get_name(), reason=a.reason,
-                    wall_ns=time.time_ns())).to_msg())
+                    wall_ns=time.time_ns())))
             else:
                 log = self.get_logger()
                 (log.error if a.level == "error" else log.info)(a.text)

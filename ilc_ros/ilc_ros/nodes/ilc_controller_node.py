@@ -27,7 +27,7 @@ from ilc_ros.core.trial import TrialClock, nearest_index
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
 from ilc_ros.transport.messages import feedforward_from_msg, feedforward_msg
-from ilc_ros.transport.protocol import Abort, End, Event, Learned, Prepare, Start
+from ilc_ros.transport.protocol import Abort, End, Event, Learned, Prepare, Start, to_msg
 
 #: After the end event, wait this long [s] for the last sample's feedback (what follows
 #: it in stamp order is then in); on hardware the last grid sample may never be answered.
@@ -123,12 +123,12 @@ class IlcControllerNode(FeedforwardFollower):
             nxt = self.law.update(self.memory, fb)
         except IlcError as exc:
             self.get_logger().error(f"trial {trial}: no update: {exc}")
-            self.events.publish(Abort(trial, reason=f"ilc update: {exc}").to_msg())
+            self.events.publish(to_msg(Abort(trial, reason=f"ilc update: {exc}")))
             return
         if missing:
             self.get_logger().warn(f"trial {trial}: {missing} feedback samples interpolated")
         self.next_pub.publish(feedforward_msg(nxt))
-        self.events.publish(Learned(trial, crc=array_crc(nxt), missing=missing).to_msg())
+        self.events.publish(to_msg(Learned(trial, crc=array_crc(nxt), missing=missing)))
 
 
 def main(args: list[str] | None = None) -> None:

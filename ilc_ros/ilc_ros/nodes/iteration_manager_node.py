@@ -26,7 +26,7 @@ from ilc_ros.core.sequencer import Sequencer
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
 from ilc_ros.transport.messages import feedforward_from_msg, feedforward_msg, reference_msg
-from ilc_ros.transport.protocol import parse_event
+from ilc_ros.transport.protocol import parse_event, to_msg
 
 
 class _Store(RunSummary):
@@ -120,7 +120,7 @@ class IterationManagerNode(IlcNode):
         log = self.get_logger()
         for a in actions:
             if isinstance(a, act.Send):
-                self.events.publish(a.event.to_msg())
+                self.events.publish(to_msg(a.event))
             elif isinstance(a, act.PublishPhase):
                 self.phase_ref = reference_msg(a.knots, self.joints, a.start_ns)
                 self.ref_pub.publish(self.phase_ref)

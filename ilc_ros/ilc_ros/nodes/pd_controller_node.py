@@ -14,7 +14,7 @@ from ilc_ros.core.experiment import build_envelope, build_model, build_pd
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import TrialFollower
-from ilc_ros.transport.protocol import Abort, Event, Prepare, Start
+from ilc_ros.transport.protocol import Abort, Event, Prepare, Start, to_msg
 
 
 class PdControllerNode(TrialFollower):
@@ -83,8 +83,8 @@ class PdControllerNode(TrialFollower):
         self.tripped = tr.start_ns
         what = "homing of trial" if self.homing else "trial"
         self.get_logger().error(f"{what} {tr.trial} aborted: {why}")
-        self.events.publish(Abort(tr.trial, reason=why, source=self.get_name(),
-                                  homing=self.homing).to_msg())
+        self.events.publish(to_msg(Abort(tr.trial, reason=why, source=self.get_name(),
+                                         homing=self.homing)))
 
 
 def main(args: list[str] | None = None) -> None:

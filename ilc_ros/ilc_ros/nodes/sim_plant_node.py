@@ -64,7 +64,7 @@ class SimPlantNode(IlcNode):
             self.sim.handshake.pending = ev
         elif isinstance(ev, ev_.Start) and self.sim.start(ev.trial, time.time_ns(),
                                                           time.perf_counter()):
-            self.events.publish(ev_.Started(ev.trial).to_msg())
+            self.events.publish(ev_.to_msg(ev_.Started(ev.trial)))
             if self.mode == "lockstep":
                 self.publish_sample(0)
             else:  # (collected at the reset); sample 0 is due: end the executor's wait
@@ -126,7 +126,7 @@ class SimPlantNode(IlcNode):
             return
         # The trial's truth in one message: no callback per sample on the critical path.
         self.truth.publish(feedforward_msg(ended[0]))
-        self.events.publish(ev_.PlantDone(self.sim.trial, status=status, stats=ended[1]).to_msg())
+        self.events.publish(ev_.to_msg(ev_.PlantDone(self.sim.trial, status, ended[1])))
         if self.mode == "realtime":
             gc.enable()
 

@@ -116,7 +116,7 @@ class TrajectoryTrialNode(IlcNode):
             if name == "log":
                 self.get_logger().warn(fields["text"])
             else:
-                self.events.publish(EVENTS[name](trial=self.seq.k, **fields).to_msg())
+                self.events.publish(pr.to_msg(EVENTS[name](trial=self.seq.k, **fields)))
         elif kind == "trial":
             assert isinstance(payload, TrialResult)
             self.trial_done(payload)
@@ -137,9 +137,9 @@ class TrajectoryTrialNode(IlcNode):
         """Finish the run: 0, or 1 with ``reason`` (written to the summary)."""
         if reason:
             self.get_logger().fatal(reason)
-            self.events.publish(pr.Abort(trial=self.seq.k, reason=reason).to_msg())
+            self.events.publish(pr.to_msg(pr.Abort(trial=self.seq.k, reason=reason)))
         self.summary.write(finished=not reason, **({"error": reason} if reason else {}))
-        self.events.publish(pr.Shutdown(trial=self.seq.k).to_msg())
+        self.events.publish(pr.to_msg(pr.Shutdown(trial=self.seq.k)))
         self.finish(1 if reason else 0)
 
 

@@ -22,6 +22,7 @@ from ilc_ros.core.config import load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.runner.options import MODES, Options, default_layout, parse_args
 from ilc_ros.runner.progress import print_table2, progress_line
+from ilc_ros.summary import is_paper_scenario
 
 __all__ = ["main", "parse_args", "MODES"]
 
@@ -76,7 +77,7 @@ def main(argv: list[str] | None = None) -> int:
             make_report(out)  # recomputes from the bags and prints Table 2 beside them
         else:
             trials = json.loads((out / "summary.json").read_text())["trials"]
-            print_table2(cfg["robot"]["joints"], trials)
+            print_table2(cfg["robot"]["joints"], trials, is_paper_scenario(cfg))
     if (cause := first_cause(out)) is not None:
         print(f"error: {cause}", file=sys.stderr, flush=True)
         return 1
@@ -187,5 +188,6 @@ def _run_offline(cfg: dict[str, Any], out: Path, quiet: bool) -> int:
 
     res = run_offline(cfg, out_dir=out, progress=progress)
     print_table2(cfg["robot"]["joints"], [{"index": i, "rmse": list(r)}
-                                          for i, r in enumerate(res.rmse)])
+                                          for i, r in enumerate(res.rmse)],
+                 is_paper_scenario(cfg))
     return 0

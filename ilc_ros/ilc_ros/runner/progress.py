@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ilc_ros.summary import table2_lines
+from ilc_ros.summary import rmse_table_lines
 
 __all__ = ["progress_line", "TrialPrinter", "print_table2"]
 
@@ -51,7 +51,8 @@ class TrialPrinter:
         self.shown = len(trials)
 
 
-def print_table2(joints: list[str], trials: list[dict[str, Any]]) -> None:
-    """The run's RMSE beside the paper's Table 2."""
-    print("\nRMSE [rad] against the paper's Table 2:")
-    print("\n".join(table2_lines(joints, trials)))
+def print_table2(joints: list[str], trials: list[dict[str, Any]], paper: bool) -> None:
+    """The run's RMSE table: beside the paper's Table 2 when the run is its scenario
+    (:func:`ilc_ros.summary.is_paper_scenario`), else trial 0 against the last."""
+    print()
+    print("\n".join(rmse_table_lines(joints, trials, paper)))

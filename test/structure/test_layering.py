@@ -1,0 +1,149 @@
+"""The package's layers, from its import graph: what may import what, and no cycle.
+
+Rules (docs/design.md, "Layers"):
+
+- the core imports only the core, the standard library, numpy, scipy, Pinocchio and yaml
+  (its configuration files are YAML), at any depth, a function's own imports included;
+- transport imports no node and no runner;
+- nodes import no runner;
+- no cycle, between modules or between rooms (``ilc_ros.<room>``), in module-level imports.
+
+Each rule is shown failing on a planted violation, so that none of them cannot fail.
+"""
+
+from __future__ import annotations
+
+import ast
+import sys
+
+import pytest
+from conftest import ROOT
+
+PKG = ROOT / "ilc_ros" / "ilc_ros"
+CORE_MAY_IMPORT = {"numpy", "scipy", "pinocchio", "yaml"}
+FORBIDDEN = {"transport": ("ilc_ros.nodes", "ilc_ros.runner"), "nodes": ("ilc_ros.runner",)}
+
+
+def package_sources() -> dict[str, str]:
+    """``{module name: source}`` of every module of the package."""
+    out = {}
+    for p in sorted(PKG.rglob("*.py")):
+        parts = list(p.relative_to(PKG.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = p.read_text()
+    return out
+
+
+def _imports(source: str, top_level: bool) -> list[str]:
+    """Modules a source imports (``from a import b`` gives ``a`` and ``a.b``)."""
+    tree = ast.parse(source)
+    out: list[str] = []
+    for node in tree.body if top_level else ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            out += [node.module, *(f"{node.module}.{a.name}" for a in node.names)]
+    return out
+
+
+def _room(module: str) -> str:
+    return module.split(".")[1] if "." in module else ""
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of ``graph``, or None."""
+    state: dict[str, int] = {}  # 1: on the path, 2: done
+    path: list[str] = []
+
+    def visit(v: str) -> list[str] | None:
+        state[v] = 1
+        path.append(v)
+        for w in sorted(graph.get(v, ())):
+            if state.get(w) == 1:
+                return [*path[path.index(w):], w]
+            if w not in state and (found := visit(w)) is not None:
+                return found
+        state[v] = 2
+        path.pop()
+        return None
+
+    for v in sorted(graph):
+        if v not in state and (found := visit(v)) is not None:
+            return found
+    return None
+
+
+def violations(sources: dict[str, str]) -> list[str]:
+    """Every broken rule of the module docstring, one line each."""
+    out = []
+    modules = set(sources)
+    graph: dict[str, set[str]] = {}
+    rooms: dict[str, set[str]] = {}
+    for mod, src in sources.items():
+        room = _room(mod)
+        for name in _imports(src, top_level=False):
+            top = name.split(".")[0]
+            if room == "core" and not name.startswith("ilc_ros.core") and name != "ilc_ros" \
+                    and top not in sys.stdlib_module_names and top not in CORE_MAY_IMPORT:
+                out.append(f"{mod}: the core imports {name}")
+            if name.startswith(FORBIDDEN.get(room, ("\0",))):
+                out.append(f"{mod}: {room} imports {name}")
+        deps = {n for n in _imports(src, top_level=True) if n in modules and n != mod}
+        graph[mod] = deps
+        for d in deps:
+            if _room(d) != room and _room(d) and room:
+                rooms.setdefault(room, set()).add(_room(d))
+    if (cyc := _cycle(graph)) is not None:
+        out.append("module import cycle: " + " -> ".join(cyc))
+    if (cyc := _cycle(rooms)) is not None:
+        out.append("room import cycle: " + " -> ".join(cyc))
+    return out
+
+
+def test_the_package_keeps_its_layers() -> None:
+    sources = package_sources()
+    assert {"ilc_ros.core.events", "ilc_ros.transport.protocol"} <= set(sources)
+    assert violations(sources) == []
+
+
+PLANTED = {
+    "core imports rclpy, even lazily": (
+        {"ilc_ros.core.x": "def f():\n    import rclpy\n"}, "the core imports rclpy"),
+    "core imports transport": (
+        {"ilc_ros.core.x": "from ilc_ros.transport import protocol\n"},
+        "the core imports ilc_ros.transport"),
+    "core imports a library outside its list": (
+        {"ilc_ros.core.x": "import matplotlib.pyplot as plt\n"}, "the core imports matplotlib"),
+    "transport imports a node": (
+        {"ilc_ros.transport.x": "from ilc_ros.nodes import _common\n"},
+        "transport imports ilc_ros.nodes"),
+    "transport imports the runner": (
+        {"ilc_ros.transport.x": "import ilc_ros.runner.cli\n"},
+        "transport imports ilc_ros.runner"),
+    "a node imports the runner": (
+        {"ilc_ros.nodes.x": "def f():\n    from ilc_ros.runner.cli import main\n"},
+        "nodes imports ilc_ros.runner"),
+    "a module cycle": (
+        {"ilc_ros.live.a": "from ilc_ros.live import b\n",
+         "ilc_ros.live.b": "import ilc_ros.live.a\n"},
+        "module import cycle"),
+    "a room cycle": (
+        {"ilc_ros.live.a": "from ilc_ros.sweep import b\n",
+         "ilc_ros.sweep.b": "from ilc_ros.live import c\n", "ilc_ros.live.c": ""},
+        "room import cycle: live -> sweep -> live"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(PLANTED))
+def test_each_rule_fails_on_a_planted_violation(case: str) -> None:
+    planted, expected = PLANTED[case]
+    found = violations(planted)
+    assert any(expected in line for line in found), found
+    assert violations({**package_sources(), **planted}) != []  # and beside the real package
+
+
+def test_what_the_core_may_import_passes() -> None:
+    ok = {"ilc_ros.core.x": "import json\nimport numpy as np\nimport pinocchio\n"
+                            "from scipy.signal import butter\nfrom ilc_ros.core import events\n"}
+    assert violations(ok) == []
