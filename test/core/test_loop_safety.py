@@ -262,3 +262,17 @@ def test_the_brake_keeps_the_command_that_held_the_arm_at_rest() -> None:
     taus = [c.tau for i in range(86, 120) for c in _sample(m, i, q1) if isinstance(c, Command)]
     np.testing.assert_allclose(taus[-1], held[-1], rtol=1e-12)
     np.testing.assert_allclose(m.final(), held[-1], rtol=1e-12)
+
+
+def test_between_phases_only_a_latency_past_the_loops_whole_tolerance_brakes() -> None:
+    # 11 ms: 1.1 times the 10 ms budget, under the 12.5 ms tolerance it is 0.8 of
+    m = _guarded(engage=0.0)
+    m.prepare(10**18)  # the manager runs, no phase moves the arm: held at rest
+    q = np.array([0.3, 0.4])
+    for i in range(6):  # on time: the arm's clock offset is learned from these
+        _sample(m, i, q)
+    out = [a for i in range(6, 46) for a in _sample(m, i, q, late=0.011)]
+    assert not [a for a in out if isinstance(a, Trip)] and m.braking is None
+    # past the whole tolerance, it brakes there too
+    out = [a for i in range(46, 66) for a in _sample(m, i, q, late=0.013)]
+    assert [a for a in out if isinstance(a, Trip) and a.brake] and m.braking is not None

@@ -344,6 +344,11 @@ def model_law(cfg: dict[str, Any], model: RobotModel,
     return law
 
 
+#: The share of the loops' delay tolerance the graph's latency budget takes in a moving
+#: phase (between phases, the arm held at rest, the mixer brakes only past the whole of it)
+LATENCY_MARGIN = 0.8
+
+
 @dataclass(frozen=True)
 class LatencyBudget:
     """How much delay the loops closed through the host tolerate, and the brake's gains.
@@ -429,9 +434,9 @@ def latency_budget(cfg: dict[str, Any], model: RobotModel, ref: ReferenceTable
             worst = lo
         tol[jn] = worst
     known = float(dz["delay"]) + T
-    # 0.8: the tolerance is the worst corner's already; a fifth more for what the decoupled
-    # model leaves out (the coupling between joints, the arm's own transport).
-    derived = 0.8 * max(0.0, float(tol.min()) - known)
+    # LATENCY_MARGIN: the tolerance is the worst corner's already; a fifth more for what
+    # the decoupled model leaves out (the coupling between joints, the arm's own transport).
+    derived = LATENCY_MARGIN * max(0.0, float(tol.min()) - known)
     bound = float(s["max_latency"]) if s["max_latency"] > 0 else derived
     # The brake feeds gravity back at the measured pose: what is left is the model's error
     # in it, either sign, u times the stiffness at most.

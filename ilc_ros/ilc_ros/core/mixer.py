@@ -47,6 +47,7 @@ import numpy as np
 
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.controllers import mix
+from ilc_ros.core.design import LATENCY_MARGIN
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.guard import Guard, hardware_guard
 from ilc_ros.core.model import RobotModel
@@ -453,6 +454,15 @@ class Mixer:
             # prepared (measured: two within 0.5 s after a homing settled), not a loop that
             # went slow under the arm's feet; they count only while a phase moves the arm.
             self.guard.monitor.episodes.clear()
+            return []
+        if kind == "slow" and not in_window and self.guard is not None \
+                and float(np.median(self.guard.monitor.recent)) \
+                <= self.guard.monitor.bound / LATENCY_MARGIN:
+            # Between phases the arm is held at rest while the nodes prepare the next phase
+            # (the learning update, the next reference: measured 16-68 ms each on the loop's
+            # thread; once they put the median at 1.05 times the budget, braking a healthy
+            # run in CI). At rest the coupling the margin is for is absent: only a median
+            # past the loops' whole tolerance brakes there.
             return []
         if kind == "slow":
             return self._trip(cause)
