@@ -17,14 +17,10 @@ from typing import Any
 import numpy as np
 
 from ilc_ros import __version__
-from ilc_ros.core.metrics import PAPER_TABLE2
+from ilc_ros.core.metrics import PAPER_EQ33, PAPER_TABLE2
 
 __all__ = ["RunSummary", "atomic_write_bytes", "save_memory", "load_memory", "table2_lines",
            "resume_point", "is_paper_scenario", "rmse_table_lines"]
-
-#: Eq. 33, the trajectory of the paper's Table 2: amplitude [rad] and omega [rad/s] per joint
-PAPER_EQ33 = {"amplitude": (2 * np.pi / 3, np.pi / 4, np.pi / 4, np.pi / 3),
-              "omega": (0.4, 0.6, 1.5, 1.0)}
 
 
 def atomic_write_bytes(path: Path, data: bytes) -> None:
@@ -140,11 +136,16 @@ def is_paper_scenario(cfg: dict[str, Any]) -> bool:
     return bool(same and still)
 
 
+def _name_width(joints: list[str]) -> int:
+    """The joint-name column of the RMSE tables: 10, or the longest name and two spaces."""
+    return max(10, 2 + max((len(j) for j in joints), default=0))
+
+
 def table2_lines(joints: list[str], trials: list[dict[str, Any]]) -> list[str]:
     """Lines comparing trial 0 and trial 10 with the paper's Table 2."""
     by_index = {t["index"]: t for t in trials}
     first, tenth = by_index.get(0), by_index.get(10)
-    w = max(10, 2 + max((len(j) for j in joints), default=0))
+    w = _name_width(joints)
     lines = [f"{'joint':<{w}}{'paper before':>14}{'ours trial 0':>14}"
              f"{'paper after 10':>16}{'ours trial 10':>15}"]
     for j, name in enumerate(joints):
@@ -166,7 +167,7 @@ def rmse_table_lines(joints: list[str], trials: list[dict[str, Any]],
         return ["RMSE [rad]: no trial completed"]
     by_index = {t["index"]: t for t in trials}
     first, last = by_index.get(0), by_index[max(by_index)]
-    w = max(10, 2 + max((len(j) for j in joints), default=0))
+    w = _name_width(joints)
     k = last["index"]
     lines = [f"RMSE [rad], trial 0 and trial {k}:",
              f"{'joint':<{w}}{'trial 0':>12}{f'trial {k}':>12}{'cut':>9}"]

@@ -9,7 +9,6 @@ hidden defaults in node code.
 from __future__ import annotations
 
 import copy
-import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -18,10 +17,9 @@ import yaml
 
 from ilc_ros.core.config_keys import Key, check_value
 from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.metrics import PAPER_EQ33
 
 __all__ = ["Key", "SCHEMA", "load_config", "validate_config", "apply_override", "defaults"]
-
-PI = math.pi
 
 
 _J = ["joint1", "joint2", "joint3", "joint4"]
@@ -45,8 +43,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
     },
     "trajectory": {
         "kind": Key("str", "sine", "sine (eq. 33) or csv", choices=("sine", "csv")),
-        "amplitude": Key("vec", [2 * PI / 3, PI / 4, PI / 4, PI / 3], "sine amplitude [rad]"),
-        "omega": Key("vec", [0.4, 0.6, 1.5, 1.0], "sine angular frequency [rad/s]"),
+        "amplitude": Key("vec", list(PAPER_EQ33["amplitude"]), "sine amplitude [rad]"),
+        "omega": Key("vec", list(PAPER_EQ33["omega"]), "sine angular frequency [rad/s]"),
         "phase": Key("vec", [0.0] * 4, "sine phase [rad]"),
         "offset": Key("vec", [0.0] * 4, "sine offset [rad]"),
         "file": Key("str", "", "csv: file with columns time, <joints> [s, rad]"),

@@ -7,7 +7,7 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcShapeError
 
-__all__ = ["rmse", "max_abs_error", "score", "PAPER_TABLE2"]
+__all__ = ["rmse", "max_abs_error", "score", "PAPER_EQ33", "PAPER_TABLE2"]
 
 
 def _err(q_des: FloatArray, q: FloatArray) -> FloatArray:
@@ -76,6 +76,13 @@ def score(q_des: FloatArray, q: FloatArray, first: int = 0
         return nan, nan.copy(), 0
     return rmse(a[got], b[got]), max_abs_error(a[got], b[got]), count
 
+
+#: Eq. 33, the trajectory of the paper's Table 2: amplitude [rad] and omega [rad/s] per joint
+#: (no phase, no offset); the schema's ``trajectory`` defaults.
+PAPER_EQ33: dict[str, tuple[float, ...]] = {
+    "amplitude": (2 * np.pi / 3, np.pi / 4, np.pi / 4, np.pi / 3),
+    "omega": (0.4, 0.6, 1.5, 1.0),
+}
 
 #: The paper's Table 2 (RMSE, rad) for joint1..joint4: before learning, after 10 iterations.
 PAPER_TABLE2: dict[str, tuple[float, ...]] = {

@@ -73,6 +73,13 @@ def calibration_config(cfg: dict[str, Any]) -> dict[str, Any]:
     return validate_config(cal, Path(cfg.get("config_dir", ".")))
 
 
+def hardware_demand(stats: dict[str, Any]) -> float:
+    """The CPU a hardware run needs at the arm's rate [cores], from the calibration trial's
+    ``cpu_fraction`` at :data:`OVERLOAD` times it (per-sample cost has a fixed part, so
+    dividing by OVERLOAD overstates it a little: the safe side)."""
+    return HARDWARE_COST * float(stats.get("cpu_fraction", 0.0)) / OVERLOAD
+
+
 def verdict(stats: dict[str, Any], bound: float, rate: float, layout: str,
             share: float = 1.0) -> str | None:
     """Why the host is refused, in one line, or None when it may run the arm.
@@ -96,9 +103,7 @@ def verdict(stats: dict[str, Any], bound: float, rate: float, layout: str,
     on_time = float(stats.get("on_time_fraction", 0.0))
     answered = float(stats.get("answered_fraction", 0.0))
     throttled = float(stats.get("throttled_fraction", 0.0))
-    # the demand at the arm's rate, from the trial at OVERLOAD times it (per-sample cost
-    # has a fixed part, so dividing by OVERLOAD overstates it a little: the safe side)
-    demand = HARDWARE_COST * float(stats.get("cpu_fraction", 0.0)) / OVERLOAD
+    demand = hardware_demand(stats)
     more = f"lower trial.rate (now {rate:g} Hz) or give the graph more CPU"
     if demand > MAX_LOAD * share:
         return (f"this host cannot close the arm's loop at {rate:g} Hz with margin: the graph "
@@ -168,6 +173,6 @@ def calibrate(cfg: dict[str, Any], opts: Options) -> dict[str, Any]:
           f"{100 * float(stats.get('on_time_fraction', 0)):.1f} % on time, "
           f"{100 * float(stats.get('throttled_fraction', 0)):.0f} % of quota periods "
           f"throttled; at the arm's rate the graph needs about "
-          f"{HARDWARE_COST * float(stats.get('cpu_fraction', 0)) / OVERLOAD:.2f} of the "
+          f"{hardware_demand(stats):.2f} of the "
           f"{share:.2f} core(s) it may have: the host may run the arm", flush=True)
     return figures
