@@ -103,18 +103,18 @@ def baseline(duration: float, priority: int = 20, wait: str = "sleep",
     """A bare 1 kHz loop for ``duration`` [s] in this process: what the machine allows.
 
     ``wait="sleep"`` sleeps in the kernel to each tick as the plant's spin loop does
-    (:func:`~ilc_ros.realtime.sleep_until`, then :class:`~ilc_ros.realtime.IdleGuard`);
+    (:func:`~ilc_ros.host.realtime.sleep_until`, then :class:`~ilc_ros.host.realtime.IdleGuard`);
     ``wait="poll"`` never sleeps (the control that shows the kernel's starvation guard:
     under SCHED_FIFO it loses about 50 ms a second while a normal task waits). A tick
     more than a period late skips the ticks it missed, and
-    :class:`~ilc_ros.core.timing.TickStats` scores it as it scores the plant, every tick
+    :class:`~ilc_ros.core.sim.timing.TickStats` scores it as it scores the plant, every tick
     counting as answered at once. ``priority`` 0 is normal scheduling. ``work`` [s]:
     computing after each tick, as the composed graph's one thread does (its tick and the
     sample's chain: about 0.4 ms here), so that the loop is as exposed as the graph to
     whatever takes a busy CPU away (a host's steal time).
     """
-    from ilc_ros.core.timing import TickStats
-    from ilc_ros.realtime import IdleGuard, apply_priority, sleep_until
+    from ilc_ros.core.sim.timing import TickStats
+    from ilc_ros.host.realtime import IdleGuard, apply_priority, sleep_until
 
     sched = apply_priority(priority, 2 * round(duration * 1e6) + 10_000_000)
     period_ns, n = 1_000_000, round(duration * 1e3)
@@ -148,15 +148,15 @@ def baseline(duration: float, priority: int = 20, wait: str = "sleep",
 def wakeup(periods: int = 3000, priority: int = 20) -> list[str]:
     """How late each way of waiting wakes for a 1 kHz deadline, in this process.
 
-    ``clock_nanosleep`` to the deadline (:func:`~ilc_ros.realtime.sleep_until`); the
+    ``clock_nanosleep`` to the deadline (:func:`~ilc_ros.host.realtime.sleep_until`); the
     EventsExecutor's own timed wait; the spin loop's way (the executor's wait to
     :data:`~ilc_ros.nodes._common.WAKE_GUARD` before, then ``clock_nanosleep``); and the
     cost of one empty zero-timeout dispatch. ``priority`` 0 is normal scheduling.
     """
     import numpy as np
     import rclpy
+    from ilc_ros.host.realtime import apply_priority, sleep_until
     from ilc_ros.nodes._common import WAKE_GUARD
-    from ilc_ros.realtime import apply_priority, sleep_until
     from rclpy.experimental import EventsExecutor
     from rclpy.task import Future
 
@@ -325,7 +325,7 @@ def main() -> int:
 
 def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
     """Bare loops and the graph in real time, under the same load, for each priority."""
-    from ilc_ros.realtime import MachineLimits
+    from ilc_ros.host.realtime import MachineLimits
     from ilc_ros.runner.domain import private_domain
 
     d = a.duration

@@ -2,7 +2,7 @@
 """Control for the separate layout: a bare three-process chain at 1 kHz, with no work in it.
 
 What the separate real-time graph cannot beat on this machine. A "plant" process sleeps
-to each 1 ms deadline exactly as the plant node does (:func:`ilc_ros.realtime.sleep_until`),
+to each 1 ms deadline exactly as the plant node does (:func:`ilc_ros.host.realtime.sleep_until`),
 publishes a sample, and counts it on time when its answer is back before the next tick; a
 "pd" process republishes each sample, a "mixer" process republishes that, and the plant
 hears it: plant -> pd -> mixer -> plant, the separate graph's critical path, through the
@@ -35,7 +35,7 @@ def _qos():  # type: ignore[no-untyped-def]
 
 def relay(src: str, dst: str, priority: int, duration: float) -> None:
     """Republish every message of ``src`` on ``dst`` until ``duration`` [s] have passed."""
-    from ilc_ros.realtime import NODE_RTTIME_US, apply_priority
+    from ilc_ros.host.realtime import NODE_RTTIME_US, apply_priority
     apply_priority(priority, NODE_RTTIME_US)
     import rclpy
     from rclpy.executors import ExternalShutdownException
@@ -60,7 +60,7 @@ def relay(src: str, dst: str, priority: int, duration: float) -> None:
 
 def plant(first: str, last: str, priority: int, duration: float) -> dict[str, float]:
     """Publish on ``first`` at 1 kHz, hear ``last``; the on-time figures."""
-    from ilc_ros.realtime import NODE_RTTIME_US, apply_priority, sleep_until
+    from ilc_ros.host.realtime import NODE_RTTIME_US, apply_priority, sleep_until
     apply_priority(priority, NODE_RTTIME_US)
     import rclpy
     from ilc_ros.nodes._common import WAKE_GUARD

@@ -36,9 +36,9 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from ilc_ros.core.config import load_config
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.offline import run_offline
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.runner.offline import run_offline
 
 REPO = Path(__file__).resolve().parents[1]
 PAPER_STEPS = 11 * 20 * 1000  # trials 0..10, 20 s at 1 kHz
@@ -106,7 +106,7 @@ def bench_euler_floor(exp: Experiment, steps: int) -> tuple[float, float]:
 def bench_points(cfg: dict, iterations: int, duration: float, points: int) -> float:
     """Sweep points per second on this core: ``run_offline`` of one point, ``points``
     times (the model built once, as a sweep worker's cache does)."""
-    from ilc_ros.core.experiment import build_model
+    from ilc_ros.core.sim.experiment import build_model
 
     model = build_model(cfg)
     t0 = time.perf_counter()
@@ -149,8 +149,7 @@ def bench_model_update(duration: float) -> tuple[float, float, float]:
     per trial length, at start-up), an update, and one trial of ``run_trial`` as the
     control [s].
     """
-    cfg = load_config(REPO / "config" / "model.yaml")
-    cfg["trial"]["duration"] = duration
+    cfg = load_config(REPO / "config" / "model.yaml", [f"trial.duration={duration}"])
     exp = Experiment(cfg)
     plant, pd = exp.make_plant(), exp.make_pd()
     t = time.perf_counter()
@@ -194,8 +193,8 @@ def main(argv: list[str] | None = None) -> int:
 
     cfg = load_config(args.config)
     exp = Experiment(cfg, args.duration)
-    substeps = cfg["plant"]["substeps"]
-    print(f"config {args.config} | {cfg['plant']['integrator']} with {substeps} substeps | "
+    substeps = cfg.plant.substeps
+    print(f"config {args.config} | {cfg.plant.integrator} with {substeps} substeps | "
           f"{exp.n_samples} steps per trial at {exp.rate:g} Hz | python {sys.version.split()[0]}"
           f" | pinocchio {pin.__version__}")
 
@@ -240,7 +239,7 @@ def main(argv: list[str] | None = None) -> int:
         res = run_offline(cfg)
         wall = time.perf_counter() - t0
         print(f"measured run_offline, trials 0..{len(res.rmse) - 1} of "
-              f"{cfg['trial']['duration']:g} s: {wall:8.1f} s wall")
+              f"{cfg.trial.duration:g} s: {wall:8.1f} s wall")
         print("  trial 10 rmse [rad]: " + " ".join(f"{x:.6f}" for x in res.rmse[-1]))
 
     if args.ensemble:

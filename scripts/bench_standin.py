@@ -85,7 +85,7 @@ def main() -> None:
     for variant in a.variant:
         config = a.config
         if a.identify:
-            from ilc_ros.identification import main as identify
+            from ilc_ros.runner.identify import main as identify
 
             first = base / f"{variant}-identify"
             print(f"{variant:8s} trial 0 for the identification: "

@@ -36,12 +36,12 @@ def main() -> int:
     ap.add_argument("--set", dest="sets", action="append", default=[])
     a = ap.parse_args()
     import numpy as np
-    from ilc_ros.core.config import load_config
+    from ilc_ros.core.config.schema import load_config
     from jtc_offline import run_offline
     from standin_jtc import Variant
 
-    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml", a.sets)
-    cfg["trial"]["duration"], cfg["trial"]["iterations"] = a.duration, a.iterations
+    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml", a.sets).replace(
+        trial={"duration": a.duration, "iterations": a.iterations})
     print(f"encoder floor {1.5339808 / np.sqrt(12):.3f} mrad per joint")
     for name, kw in VARIANTS.items():
         t0 = time.perf_counter()

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Write docs/configuration.md from the one schema (``ilc_ros.core.config.SCHEMA``).
+"""Write docs/configuration.md from the one schema (``ilc_ros.core.config.schema.SCHEMA``).
 
 Usage: .venv/bin/python scripts/gen_config_doc.py [--check]
 
@@ -19,7 +19,7 @@ COMMAND = ".venv/bin/python scripts/gen_config_doc.py"
 _INTRO = """\
 # Configuration
 
-<!-- Generated from ilc_ros/ilc_ros/core/config.py SCHEMA by {command}; do not edit. -->
+<!-- Generated from ilc_ros/ilc_ros/core/config/schema.py SCHEMA by {command}; do not edit. -->
 
 One YAML file describes one experiment (`config/paper.yaml` is the reference). Every key
 below can be set in it, under its section, or on the command line with
@@ -61,7 +61,7 @@ def _bounds(key: Any) -> str:
 
 def render() -> str:
     """The document's text."""
-    from ilc_ros.core.config import SCHEMA
+    from ilc_ros.core.config.schema import SCHEMA
 
     out = [_INTRO.format(command=COMMAND)]
     for sec, keys in SCHEMA.items():

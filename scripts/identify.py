@@ -3,7 +3,7 @@
 
 import sys
 
-from ilc_ros.identification import main
+from ilc_ros.runner.identify import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -3,7 +3,7 @@
 
 import sys
 
-from ilc_ros.report import main
+from ilc_ros.report.run_report import main
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -33,8 +33,8 @@ WALLCLOCK_MIN_STEPS = 10_000.0
 @functools.cache
 def offline_steps_per_second() -> float:
     """The control: CPU-time rate of the offline core's paper trial (1 s at 1 kHz) here."""
-    from ilc_ros.core.config import load_config
-    from ilc_ros.core.experiment import Experiment
+    from ilc_ros.core.config.schema import load_config
+    from ilc_ros.core.sim.experiment import Experiment
 
     exp = Experiment(load_config(ROOT / "config" / "paper.yaml"), duration=1.0)
     rates = []

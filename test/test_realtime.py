@@ -1,4 +1,4 @@
-"""ilc_ros.realtime: sleeping to a deadline, the idle guard, and the machine's limits."""
+"""ilc_ros.host.realtime: sleeping to a deadline, the idle guard, and the machine's limits."""
 
 from __future__ import annotations
 
@@ -9,7 +9,13 @@ import time
 from pathlib import Path
 
 import pytest
-from ilc_ros.realtime import IdleGuard, MachineLimits, _damon_pageout, apply_priority, sleep_until
+from ilc_ros.host.realtime import (
+    IdleGuard,
+    MachineLimits,
+    _damon_pageout,
+    apply_priority,
+    sleep_until,
+)
 
 
 def test_sleep_until_never_returns_before_the_deadline() -> None:
@@ -57,7 +63,7 @@ def test_limits_read_this_machine() -> None:
                                                ("6.11.9-generic", False), ("5.15.0", False)])
 def test_the_guard_follows_the_kernel(release: str, fair: bool) -> None:
     lim = MachineLimits(release, fair, 950000, 1000000, None, True)
-    from ilc_ros.realtime import _kernel_version
+    from ilc_ros.host.realtime import _kernel_version
     assert (_kernel_version(release) >= (6, 12)) == fair
     assert ("fair deadline server" in lim.guard()) == fair
     assert ("RT throttling" in MachineLimits(release, False, 950000, 1000000, None,
@@ -82,7 +88,7 @@ def test_priority_zero_is_normal_scheduling() -> None:
 def test_a_helper_process_drops_the_real_time_policy() -> None:
     if not MachineLimits.read().fifo_permitted:
         pytest.skip("SCHED_FIFO not permitted here")
-    code = ("import os; from ilc_ros.realtime import apply_priority, drop_priority; "
+    code = ("import os; from ilc_ros.host.realtime import apply_priority, drop_priority; "
             "print(apply_priority(10, 5_000_000)); "
             "assert os.sched_getscheduler(0) == os.SCHED_FIFO; drop_priority(); "
             "assert os.sched_getscheduler(0) == os.SCHED_OTHER")
@@ -107,7 +113,7 @@ def test_damon_pageout_is_read_from_a_running_context_with_that_action(tmp_path:
 
 
 def test_lock_memory_locks_what_the_process_touches() -> None:
-    code = ("from ilc_ros.realtime import lock_memory; print(lock_memory()); "
+    code = ("from ilc_ros.host.realtime import lock_memory; print(lock_memory()); "
             "import numpy; a = numpy.ones(1 << 20); "  # 8 MB touched after the lock
             "print([l for l in open('/proc/self/status') if l.startswith('VmLck')][0])")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

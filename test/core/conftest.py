@@ -18,8 +18,8 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from ilc_ros.core.config import load_config
-from ilc_ros.core.model import RobotModel
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.core.model.robot import RobotModel
 
 REPO = Path(__file__).resolve().parents[2]
 REFERENCE = REPO.parent / "shared" / "reference"

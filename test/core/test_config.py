@@ -7,8 +7,8 @@ Each bad case is checked
   message names it. Cases that need the URDF or the trajectory (a file that does not
   parse, a sine outside the joint limits, a Q-filter above Nyquist) can only be found
   when the objects are built, so for those the function level is
-  :class:`~ilc_ros.core.experiment.Experiment` and its factories, as
-  :func:`~ilc_ros.offline.run_offline` calls them;
+  :class:`~ilc_ros.core.sim.experiment.Experiment` and its factories, as
+  :func:`~ilc_ros.runner.offline.run_offline` calls them;
 * at the CLI level: ``run_experiment.py --mode offline`` exits with 2 and prints exactly
   one line on stderr naming the key and the value, and no traceback.
 """
@@ -26,9 +26,15 @@ from typing import Any
 import numpy as np
 import pytest
 import yaml
-from ilc_ros.core.config import SCHEMA, apply_override, defaults, load_config, validate_config
+from ilc_ros.core.config.schema import (
+    SCHEMA,
+    apply_override,
+    defaults,
+    load_config,
+    validate_config,
+)
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.sim.experiment import Experiment
 
 REPO = Path(__file__).resolve().parents[2]
 PAPER = REPO / "config" / "paper.yaml"
@@ -243,38 +249,41 @@ def test_cli_rejects_missing_config_file(tmp_path: Path, run_cli: RunCli) -> Non
 def test_shipped_configs_load() -> None:
     for name in ("paper", "robust"):
         cfg = load_config(REPO / "config" / f"{name}.yaml")
-        assert cfg["name"] == name
-        assert set(SCHEMA) <= set(cfg)
+        assert cfg.name == name
+        doc = cfg.to_dict()
+        assert set(SCHEMA) <= set(doc)
         for sec, keys in SCHEMA.items():
-            assert set(cfg[sec]) == set(keys), sec
-        assert cfg["config_dir"] == str((REPO / "config").resolve())
+            if sec != "seed":
+                assert set(doc[sec]) == set(keys), sec
+        assert cfg.config_dir == str((REPO / "config").resolve())
 
 
 def test_paper_config_holds_the_papers_numbers() -> None:
     cfg = load_config(PAPER)
-    np.testing.assert_allclose(cfg["trajectory"]["amplitude"],
+    np.testing.assert_allclose(cfg.trajectory.amplitude,
                                [2 * np.pi / 3, np.pi / 4, np.pi / 4, np.pi / 3], rtol=1e-15)
-    assert cfg["trajectory"]["omega"] == [0.4, 0.6, 1.5, 1.0]
-    assert cfg["controller"]["kp"] == [8.0] * 4 and cfg["controller"]["kd"] == [0.1] * 4
-    assert cfg["learning"]["law"] == "paper" and cfg["learning"]["gamma"] == 0.3
-    assert cfg["trial"]["iterations"] == 10 and cfg["trial"]["rate"] == 1000.0
+    assert cfg.trajectory.omega.tolist() == [0.4, 0.6, 1.5, 1.0]
+    assert cfg.controller.kp.tolist() == [8.0] * 4 and cfg.controller.kd.tolist() == [0.1] * 4
+    assert cfg.learning.law == "paper" and cfg.learning.gamma == 0.3
+    assert cfg.trial.iterations == 10 and cfg.trial.rate == 1000.0
 
 
 def test_defaults_are_valid() -> None:
-    cfg = validate_config({})
+    cfg = validate_config({}).to_dict()
     d = defaults()
+    assert cfg["seed"] == d["seed"] == 0
     for sec in SCHEMA:
-        for k in SCHEMA[sec]:
+        for k in SCHEMA[sec] if sec != "seed" else ():
             assert cfg[sec][k] == d[sec][k], f"{sec}.{k}"
 
 
 def test_overrides_apply() -> None:
     cfg = load_config(PAPER, ["controller.kp=9", "seed=4", "learning.law=robust",
                               "plant.viscous=[0.1, 0.2, 0.3, 0.4]"])
-    assert cfg["controller"]["kp"] == [9.0] * 4  # a scalar broadcasts
-    assert cfg["seed"]["value"] == 4
-    assert cfg["learning"]["law"] == "robust"
-    assert cfg["plant"]["viscous"] == [0.1, 0.2, 0.3, 0.4]
+    assert cfg.controller.kp.tolist() == [9.0] * 4  # a scalar broadcasts
+    assert cfg.seed == 4
+    assert cfg.learning.law == "robust"
+    assert cfg.plant.viscous.tolist() == [0.1, 0.2, 0.3, 0.4]
 
 
 def test_apply_override_creates_missing_section() -> None:
@@ -286,9 +295,9 @@ def test_apply_override_creates_missing_section() -> None:
 def test_vector_defaults_follow_the_joint_count(two_link_urdf: Path) -> None:
     cfg = validate_config({"robot": {"urdf": str(two_link_urdf),
                                      "joints": ["shoulder", "elbow"]}})
-    assert cfg["controller"]["kp"] == [8.0, 8.0]
-    assert cfg["plant"]["viscous"] == [0.0, 0.0]
-    assert cfg["robot"]["gravity"] == [0.0, 0.0, -9.81]  # vec3 stays 3 long
+    assert cfg.controller.kp.tolist() == [8.0, 8.0]
+    assert cfg.plant.viscous.tolist() == [0.0, 0.0]
+    assert cfg.robot.gravity.tolist() == [0.0, 0.0, -9.81]  # vec3 stays 3 long
 
 
 def test_relative_paths_resolve_against_the_config_file(
@@ -308,10 +317,61 @@ def test_relative_paths_resolve_against_the_config_file(
 
 def test_exponent_without_a_dot_is_a_number() -> None:
     # YAML 1.1 reads 1e-4 as a string; the schema takes it as the float it plainly is.
-    from ilc_ros.core.config import apply_override, validate_config
+    from ilc_ros.core.config.schema import apply_override, validate_config
 
     raw: dict = {}
     apply_override(raw, "plant.sensor_noise=1e-4")
-    assert validate_config(raw)["plant"]["sensor_noise"] == 1e-4
+    assert validate_config(raw).plant.sensor_noise == 1e-4
     with pytest.raises(IlcConfigError, match=r"plant\.sensor_noise"):
         validate_config({"plant": {"sensor_noise": "1e-4x"}})
+
+
+# -- the typed, frozen configuration ------------------------------------------------------------
+def test_the_configuration_is_frozen_and_its_vectors_read_only() -> None:
+    import dataclasses
+
+    cfg = load_config(PAPER)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.learning.gamma = 0.5  # type: ignore[misc]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.trial = cfg.trial  # type: ignore[misc]
+    with pytest.raises(ValueError, match="read-only"):
+        cfg.controller.kp[0] = 1.0
+    assert isinstance(cfg.robot.joints, tuple)
+    assert cfg.controller.kp.dtype == np.float64 and cfg.controller.kp.shape == (4,)
+
+
+def test_the_schema_is_the_sections_field_metadata() -> None:
+    import dataclasses
+
+    from ilc_ros.core.config.sections import SECTIONS
+
+    for sec, cls in SECTIONS.items():
+        assert [f.name for f in dataclasses.fields(cls)] == list(SCHEMA[sec]), sec
+        assert all(f.metadata["key"] is SCHEMA[sec][f.name] for f in dataclasses.fields(cls))
+    assert set(SCHEMA) == {*SECTIONS, "seed"}
+
+
+def test_a_configuration_round_trips_through_its_record() -> None:
+    cfg = load_config(PAPER, ["learning.gamma=0.2", "seed=7"])
+    back = validate_config(cfg.to_dict())
+    assert back.to_dict() == cfg.to_dict()
+    assert back.config_dir == cfg.config_dir and back.seed == 7
+
+
+def test_derived_values_are_properties() -> None:
+    cfg = load_config(PAPER, ["trial.rate=500.0", "trial.duration=2.0", "trial.run_up=0.5"])
+    assert cfg.period == 1 / 500.0 and cfg.n_joints == 4
+    assert (cfg.n_samples, cfg.scored_from) == (1250, 250)
+    assert cfg.samples(1.0) == (750, 250)
+
+
+def test_replace_and_override_are_checked_like_a_file() -> None:
+    cfg = load_config(PAPER)
+    new = cfg.replace(learning={"gamma": 0.5}, name="other")
+    assert (new.learning.gamma, new.name, cfg.learning.gamma) == (0.5, "other", 0.3)
+    assert cfg.override("controller.kp=2").controller.kp.tolist() == [2.0] * 4
+    with pytest.raises(IlcConfigError, match=r"learning\.gamma"):
+        cfg.replace(learning={"gamma": -1.0})
+    with pytest.raises(IlcConfigError, match=r"learning\.gama"):
+        cfg.override("learning.gama=1")

@@ -6,9 +6,9 @@ import math
 
 import numpy as np
 import pytest
-from ilc_ros.core.controllers import PDController, inverse_dynamics_table, mix
+from ilc_ros.core.control.controllers import PDController, inverse_dynamics_table, mix
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
-from ilc_ros.core.model import RobotModel
+from ilc_ros.core.model.robot import RobotModel
 from ilc_ros.core.trajectory import ReferenceTable, SineTrajectory
 
 KP = np.array([8.0, 6.0, 4.0, 2.0])

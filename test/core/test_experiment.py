@@ -9,15 +9,14 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import validate_config
-from ilc_ros.core.controllers import inverse_dynamics_table, mix
+from ilc_ros.core.config.schema import validate_config
+from ilc_ros.core.control.controllers import inverse_dynamics_table, mix
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError
-from ilc_ros.core.experiment import Experiment, TrialData
-from ilc_ros.core.learning import PaperLaw, RobustLaw
+from ilc_ros.core.laws.learning import PaperLaw, RobustLaw
 from ilc_ros.core.metrics import rmse
-from ilc_ros.core.trial import trial_samples
-from ilc_ros.offline import run_offline
-from ilc_ros.summary import load_memory
+from ilc_ros.core.sim.experiment import Experiment, TrialData
+from ilc_ros.recording.summary import load_memory
+from ilc_ros.runner.offline import run_offline
 
 PaperConfig = Callable[..., dict[str, Any]]
 
@@ -183,7 +182,7 @@ def test_run_offline_aborted_trial_never_updates_the_memory(paper_config: PaperC
 
 
 def test_envelope_trips_on_error_and_limit_margin() -> None:
-    from ilc_ros.core.safety import Envelope
+    from ilc_ros.core.control.safety import Envelope
     env = Envelope(np.array([-1.0, -1.0]), np.array([1.0, 1.0]), 0.1, np.array([0.2, 0.2]))
     assert env.check(np.array([0.0, 0.0]), np.array([0.19, -0.19])) is None
     assert "joint 1" in (env.check(np.zeros(2), np.array([0.0, 0.21])) or "")
@@ -202,7 +201,7 @@ def test_run_offline_writes_summary_and_memory(paper_config: PaperConfig,
     assert seen == [(0, 2, "learning"), (1, 2, "learning"), (2, 2, "learning")]
     assert len(res.rmse) == 3 and res.first is not None and res.last is not None
     doc = json.loads((tmp_path / "summary.json").read_text())
-    assert doc["mode"] == "offline" and doc["joints"] == cfg["robot"]["joints"]
+    assert doc["mode"] == "offline" and doc["joints"] == list(cfg.robot.joints)
     assert [t["index"] for t in doc["trials"]] == [0, 1, 2]
     np.testing.assert_allclose(doc["trials"][2]["rmse"], res.rmse[2], rtol=1e-15)
     # Memory k+1 is eq. 8 applied to trial k.
@@ -246,7 +245,7 @@ def test_run_up_comes_before_the_trajectory_and_is_not_scored(paper_config: Pape
     plain = Experiment(paper_config(), 0.3)
     exp = Experiment(paper_config("trial.run_up=0.2"), 0.3)
     assert (exp.n_samples, exp.scored_from, exp.duration) == (500, 200, 0.3)
-    assert trial_samples(exp.cfg, 0.3) == (500, 200)
+    assert exp.cfg.samples(0.3) == (500, 200)
     # it starts at rest, and from its end it is the trajectory of a trial without it
     np.testing.assert_array_equal(exp.ref.qd[0], 0.0)
     for a, b in ((exp.ref.q, plain.ref.q), (exp.ref.qd, plain.ref.qd)):

@@ -6,11 +6,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from ilc_ros.core.config import load_config, validate_config
-from ilc_ros.core.controllers import inverse_dynamics_table, mix
-from ilc_ros.core.experiment import Experiment, build_model, build_plant
-from ilc_ros.core.homing import HardwarePhase
-from ilc_ros.core.plant import Plant
+from ilc_ros.core.config.schema import load_config, validate_config
+from ilc_ros.core.control.controllers import inverse_dynamics_table, mix
+from ilc_ros.core.protocol.homing import HardwarePhase
+from ilc_ros.core.sim.experiment import Experiment, build_model, build_plant
+from ilc_ros.core.sim.plant import Plant
 from ilc_ros.core.trajectory import ReferenceTable
 
 CONFIGS = Path(__file__).resolve().parents[2] / "config"
@@ -56,7 +56,7 @@ def test_homing_holds_the_static_correction_not_the_learned_start() -> None:
     exp, cfg, plant = _setup()
     hw = HardwarePhase(exp, cfg)
     plant.reset(np.array([0.3, -0.6, 0.5, 0.2]), np.zeros(4))
-    assert cfg["hardware"]["settle_position"] <= 4 * 1.5339808e-3  # a few encoder counts
+    assert cfg.hardware.settle_position <= 4 * 1.5339808e-3  # a few encoder counts
     # The first move rests off q_d(0) by the payload's sag; the correction it leaves makes
     # the next one settle.
     hw.next_trial()
@@ -74,5 +74,5 @@ def test_homing_holds_the_static_correction_not_the_learned_start() -> None:
     np.testing.assert_allclose(ff[0], 0.0, atol=1e-12)  # blended in along the move
     assert _home(exp, hw, plant) == "settled" and hw.attempts == 1
     q, _ = plant.measure()
-    assert np.abs(q - exp.ref.q[0]).max() <= cfg["hardware"]["settle_position"]
+    assert np.abs(q - exp.ref.q[0]).max() <= cfg.hardware.settle_position
     np.testing.assert_array_equal(hw.offset, correction)

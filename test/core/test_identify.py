@@ -6,12 +6,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import load_config
+from ilc_ros.core.config.schema import load_config
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
-from ilc_ros.core.experiment import Experiment, build_model
-from ilc_ros.core.identify import consistent, identify, regressor
-from ilc_ros.core.model import RobotModel
-from ilc_ros.core.urdf_inertia import body_parts, write_urdf
+from ilc_ros.core.model.identify import consistent, identify, regressor
+from ilc_ros.core.model.robot import RobotModel
+from ilc_ros.core.model.urdf_inertia import body_parts, write_urdf
+from ilc_ros.core.sim.experiment import Experiment, build_model
 
 REPO = Path(__file__).resolve().parents[2]
 PROJECT_URDF = REPO / "ilc_ros" / "urdf" / "open_manipulator_x.urdf"
@@ -104,7 +104,7 @@ def test_fit_from_an_offline_trial_improves_the_inverse_dynamics() -> None:
     data = exp.run_trial(exp.zero_memory(), 0, exp.make_plant(), exp.make_pd(),
                          exp.make_envelope())
     model = build_model(cfg)
-    ident = identify(model, data.q_meas, data.tau_cmd, cfg["trial"]["rate"],
+    ident = identify(model, data.q_meas, data.tau_cmd, cfg.trial.rate,
                      payload_frame="end_effector_link")
     assert np.all(ident.residual < 0.5 * ident.residual_nominal), ident.residual
     truth = exp.make_plant().model  # the plant's rigid bodies and armature

@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
 from ilc_ros.core.filters import QFilter
-from ilc_ros.core.learning import LearningLaw, LearningMonitor, MemoryBook, PaperLaw, RobustLaw
+from ilc_ros.core.laws.learning import (
+    LearningLaw,
+    LearningMonitor,
+    MemoryBook,
+    PaperLaw,
+    RobustLaw,
+)
 
 N, NJ = 2000, 4
 

@@ -9,12 +9,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from ilc_ros.core.checks import FloatArray
-from ilc_ros.core.config import load_config
-from ilc_ros.core.design import latency_budget, loop_matrices
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.core.control.mixer import Command, Guard, Mixer, Trip
+from ilc_ros.core.control.safety import LoopMonitor
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.mixer import Command, Guard, Mixer, Trip
-from ilc_ros.core.safety import LoopMonitor
+from ilc_ros.core.laws.design import latency_budget, loop_matrices
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.runner.cli import first_cause
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -171,11 +171,11 @@ def test_the_latency_budget_is_the_edge_of_stability() -> None:
     cfg = load_config(ROOT / "config" / "hardware.yaml")
     exp = Experiment(cfg, duration=2.0)
     b = latency_budget(cfg, exp.model, exp.ref)
-    period = 1.0 / cfg["trial"]["rate"]
-    known = cfg["design"]["delay"] + period
+    period = 1.0 / cfg.trial.rate
+    known = cfg.design.delay + period
     assert b.bound == pytest.approx(0.8 * (b.tolerance.min() - known))
     assert 0 < b.brake_scale < 1 and "the brake" in b.lines[0]
-    np.testing.assert_allclose(b.brake_kp, np.asarray(cfg["safety"]["hold_kp"]) * b.brake_scale**2)
+    np.testing.assert_allclose(b.brake_kp, np.asarray(cfg.safety.hold_kp) * b.brake_scale**2)
     # the bisection's edge: a pure inertia with the least friction, the hold's gains
     j, fric = 0.004, 0.1
 
@@ -185,7 +185,7 @@ def test_the_latency_budget_is_the_edge_of_stability() -> None:
 
     assert rho(0.0, 8.0, 0.1) < 1.0 and rho(0.1, 8.0, 0.1) > 1.0
     # the brake's gains are stable with safety.brake_delay where the hold's are not
-    d = cfg["safety"]["brake_delay"]
+    d = cfg.safety.brake_delay
     assert rho(d, 8.0 * b.brake_scale**2, 0.1 * b.brake_scale) < 1.0 < rho(d, 8.0, 0.1)
 
 

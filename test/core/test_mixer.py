@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from ilc_ros.core.checks import FloatArray
-from ilc_ros.core.mixer import Command, Fault, Mixer, Note
+from ilc_ros.core.control.mixer import Command, Fault, Mixer, Note
 
 LIMIT = np.array([5.0, 5.0])
 KP, KD = np.array([8.0, 4.0]), np.array([0.5, 0.25])

@@ -10,7 +10,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from ilc_ros.core.errors import IlcModelError, IlcShapeError, IlcValueError
-from ilc_ros.core.model import RobotModel, resolve_package_uri
+from ilc_ros.core.model.robot import RobotModel, resolve_package_uri
 
 Sampler = Callable[[RobotModel, int, np.random.Generator], np.ndarray]
 

@@ -7,12 +7,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import load_config, validate_config
-from ilc_ros.core.design import design_check, loop_matrices
+from ilc_ros.core.config.schema import load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.experiment import Experiment
 from ilc_ros.core.filters import QFilter
-from ilc_ros.core.model_law import ModelLaw, error_from_feedback, linearise
+from ilc_ros.core.laws.design import design_check, loop_matrices
+from ilc_ros.core.laws.model_law import ModelLaw, error_from_feedback, linearise
+from ilc_ros.core.sim.experiment import Experiment
 
 REPO = Path(__file__).resolve().parents[2]
 CONFIGS = REPO / "config"
@@ -35,7 +35,7 @@ def test_linearisation_matches_finite_differences() -> None:
         np.testing.assert_allclose(lin.stiffness[i], dq, atol=1e-6)
         np.testing.assert_allclose(lin.damping[i], dv, atol=1e-6)
         # the mass matrix includes the armature the config states
-        arm = np.asarray(exp.cfg["robot"]["armature"])
+        arm = np.asarray(exp.cfg.robot.armature)
         assert arm.min() > 0
         np.testing.assert_allclose(np.diag(lin.mass[i]),
                                    np.diag(m.mass_matrix(q)), rtol=1e-12)
@@ -49,9 +49,9 @@ def test_error_recovered_from_the_feedback(velocity: str) -> None:
     exp = _exp("model.yaml", 1.0, "plant.sensor_resolution=1.5339808e-3",
                f"controller.velocity={velocity}")
     d = exp.run_trial(exp.zero_memory(), 0, exp.make_plant(), exp.make_pd())
-    c = exp.cfg["controller"]
-    e = error_from_feedback(d.tau_fb, exp.ref, c["kp"], c["kd"], exp.period, velocity,
-                            c["velocity_cutoff"])
+    c = exp.cfg.controller
+    e = error_from_feedback(d.tau_fb, exp.ref, c.kp, c.kd, exp.period, velocity,
+                            c.velocity_cutoff)
     e_meas = exp.ref.q - d.q_meas
     if velocity == "filtered":  # the PD's own path inverted: exact
         np.testing.assert_allclose(e, e_meas, rtol=0, atol=1e-12)
@@ -71,10 +71,10 @@ def test_inverse_model_converges_in_one_trial_on_a_linear_plant() -> None:
         "plant": {"disturbance_amplitude": 0.05, "disturbance_omega": 2.0}}, CONFIGS)
     exp = Experiment(cfg)
     plant, pd = exp.make_plant(), exp.make_pd()
-    c = exp.cfg["controller"]
+    c = exp.cfg.controller
     nyq = 0.45 * exp.rate  # "no Q": a pass-band to 450 Hz at 1 kHz
-    law = ModelLaw(exp.model, lambda n: exp.ref, exp.period, c["kp"], c["kd"], c["velocity"],
-                   c["velocity_cutoff"], lambda n: QFilter(nyq, exp.rate, 8), 1.0, 0.5)
+    law = ModelLaw(exp.model, lambda n: exp.ref, exp.period, c.kp, c.kd, c.velocity,
+                   c.velocity_cutoff, lambda n: QFilter(nyq, exp.rate, 8), 1.0, 0.5)
     d0 = exp.run_trial(exp.zero_memory(), 0, plant, pd)
     d1 = exp.run_trial(law.update(exp.zero_memory(), d0.tau_fb), 1, plant, pd)
     assert d0.rmse[0] > 1e-3

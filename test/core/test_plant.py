@@ -9,9 +9,9 @@ from typing import Any
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcConfigError, IlcShapeError, IlcValueError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.model import RobotModel
-from ilc_ros.core.plant import Disturbance, Friction, Plant, SensorModel
+from ilc_ros.core.model.robot import RobotModel
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.core.sim.plant import Disturbance, Friction, Plant, SensorModel
 
 Sampler = Callable[[RobotModel, int, np.random.Generator], np.ndarray]
 PERIOD = 1e-3

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
 from ilc_ros.core.filters import QFilter
-from ilc_ros.core.reference_ilc import (
+from ilc_ros.core.laws.reference_ilc import (
     ReferenceLaw,
     ServoModel,
     design_reference_law,

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from ilc_ros.core.control.safety import Watchdog
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.safety import Watchdog
 
 T = 0.015  # timeout [s]
 

@@ -7,11 +7,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ilc_ros.core import actions as act
-from ilc_ros.core.actions import State
 from ilc_ros.core.checks import array_crc
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.sequencer import FOLLOWERS, Sequencer
+from ilc_ros.core.protocol import actions as act
+from ilc_ros.core.protocol.actions import State
+from ilc_ros.core.protocol.sequencer import FOLLOWERS, Sequencer
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.transport import protocol as evt
 
 NS = 1_000_000_000
@@ -117,7 +117,7 @@ def test_preparing_waits_for_every_ready_and_resends_prepare(make: Callable[...,
 def test_preparing_times_out_and_fails_the_run(make: Callable[..., Made]) -> None:
     seq, clock, store = make()
     seq.tick()
-    clock.t += seq.cfg["graph"]["ready_timeout"] + 1
+    clock.t += seq.cfg.graph.ready_timeout + 1
     out = seq.tick()
     assert isinstance(out[0], act.Log) and out[0].level == "fatal" and "ready" in out[0].text
     assert [type(e) for e in sent(out)] == [evt.Abort, evt.Shutdown]
@@ -294,7 +294,7 @@ def test_resume_continues_the_simulated_clock_and_the_memory(
 def test_realtime_starts_ahead_of_the_wall_clock(make: Callable[..., Made]) -> None:
     seq, clock, _ = make("realtime")
     seq.tick()
-    assert seq.start_ns == clock.wall + round(seq.cfg["graph"]["realtime_lead"] * NS)
+    assert seq.start_ns == clock.wall + round(seq.cfg.graph.realtime_lead * NS)
 
 
 def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> None:
@@ -308,14 +308,14 @@ def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> 
     np.testing.assert_array_equal(phase.memory, 0.0)  # no static correction yet
     (prep,) = sent(seq.tick())
     assert isinstance(prep, evt.Prepare) and prep.homing and seq.hw.attempts == 1
-    lead = round(seq.cfg["hardware"]["start_lead"] * NS)
+    lead = round(seq.cfg.hardware.start_lead * NS)
     assert prep.start_ns == 1000 * NS + lead
     for node in FOLLOWERS:  # the recorder is not waited for while homing
         seq.on_event(evt.Ready(seq.k, node=node))
     (start,) = sent(seq.tick())
     assert isinstance(start, evt.Start) and seq.state is State.RUNNING
-    hw = seq.cfg["hardware"]
-    late = prep.start_ns + round((hw["home_time"] + hw["settle_window"] + 0.1) * NS)
+    hw = seq.cfg.hardware
+    late = prep.start_ns + round((hw.home_time + hw.settle_window + 0.1) * NS)
     assert sent(seq.on_sample(late - NS, q0, np.zeros(4))) == []  # still moving
     assert seq.on_sample(late - NS, q0, np.zeros(4)) == []  # a repeated stamp
     (end,) = sent(seq.on_sample(late, q0, np.zeros(4)))  # never settled: failed
@@ -329,7 +329,7 @@ def test_hardware_homes_the_arm_before_each_trial(make: Callable[..., Made]) -> 
 def test_hardware_announces_a_trial_again_when_its_followers_were_late(
         make: Callable[..., Made]) -> None:
     seq, _, _ = make("hardware")
-    lead = round(seq.cfg["hardware"]["start_lead"] * NS)
+    lead = round(seq.cfg.hardware.start_lead * NS)
     seq.on_sample(1000 * NS, seq.exp.ref.q[0], np.zeros(4))
     seq.hw.homed = True  # the arm rests at q_d(0): the trial itself is prepared
     (phase,) = [a for a in seq.tick() if isinstance(a, act.PublishPhase)]

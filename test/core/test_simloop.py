@@ -7,8 +7,8 @@ from typing import Any
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcShapeError, IlcTimeoutError, IlcValueError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.simloop import (
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.core.sim.loop import (
     DONE,
     FIRST_RESENDS,
     LockstepLoop,
@@ -105,7 +105,7 @@ START = 7_000_000
 
 def _session(exp: Experiment, lockstep: bool = True, step_timeout: float = 2.0) -> SimSession:
     sim = SimSession(exp.make_plant(), exp.period_ns, lockstep, step_timeout)
-    sim.effort_limit = np.asarray(exp.cfg["robot"]["effort_limit"], dtype=np.float64)
+    sim.effort_limit = np.asarray(exp.cfg.robot.effort_limit, dtype=np.float64)
     return sim
 
 
@@ -119,8 +119,8 @@ def test_session_from_config_is_the_offline_plant(paper_config: Any) -> None:
     cfg = paper_config("trial.duration=0.01")
     exp = Experiment(cfg)
     sim = SimSession.from_config(cfg, lockstep=True)
-    assert sim.period_ns == exp.period_ns and sim.step_timeout == cfg["graph"]["step_timeout"]
-    np.testing.assert_array_equal(sim.effort_limit, cfg["robot"]["effort_limit"])
+    assert sim.period_ns == exp.period_ns and sim.step_timeout == cfg.graph.step_timeout
+    np.testing.assert_array_equal(sim.effort_limit, cfg.robot.effort_limit)
     twin = exp.make_plant()
     for p in (sim.plant, twin):
         p.reset(exp.ref.q[0], exp.ref.qd[0], 0)

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcValueError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.plant import Plant
-from ilc_ros.core.timing import HoldStepper, TickStats, stall_period
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.core.sim.plant import Plant
+from ilc_ros.core.sim.timing import HoldStepper, TickStats, stall_period
 
 P_NS = 1_000_000  # 1 kHz
 

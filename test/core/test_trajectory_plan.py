@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import validate_config
+from ilc_ros.core.config.schema import validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcValueError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.trajectory_plan import (
+from ilc_ros.core.protocol.jtc_plan import (
     EffortLearner,
     ReferenceLearner,
     check_interfaces,
@@ -15,6 +14,7 @@ from ilc_ros.core.trajectory_plan import (
     homing_points,
     make_learner,
 )
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.transport.joint_trajectory import from_yaml, points_from_msg, points_msg, to_yaml
 
 EPS32 = float(np.finfo(np.float32).eps)
@@ -32,7 +32,7 @@ def test_trial_starts_at_rest_meets_q_ref_at_sample_0_and_ends_at_rest() -> None
     dq = np.tile(np.linspace(0.0, 0.01, exp.n_samples)[:, None], (1, 4))
     start = 5_000_000_000
     p = learner.points(dq, start)
-    run_ns = round(exp.cfg["hardware"]["run_up"] * 1e9)
+    run_ns = round(exp.cfg.hardware.run_up * 1e9)
     assert p.start_ns == start - run_ns  # the stamp is the run-up's start
     assert np.all(np.diff(p.t_ns) > 0) and p.t_ns[0] == 0
     assert np.all(p.qd[0] == 0) and np.all(np.abs(p.qd[-1]) <= EPS32)  # a JTC accepts it
@@ -50,7 +50,7 @@ def test_effort_interface_carries_inverse_dynamics_plus_memory() -> None:
     assert isinstance(learner, EffortLearner)
     tau = np.full((exp.n_samples, 4), 0.1)
     p = learner.points(tau, 10**9)
-    i0 = int(np.searchsorted(p.t_ns, round(exp.cfg["hardware"]["run_up"] * 1e9)))
+    i0 = int(np.searchsorted(p.t_ns, round(exp.cfg.hardware.run_up * 1e9)))
     np.testing.assert_allclose(p.effort[i0], exp.tau_id[0] + 0.1, atol=1e-12)
     np.testing.assert_allclose(p.q[i0], exp.ref.q[0], atol=1e-12)
     np.testing.assert_allclose(p.effort[-1], exp.model.gravity(p.q[-1]))  # at rest: gravity
@@ -68,13 +68,11 @@ def test_homing_and_hold() -> None:
 
 def test_bad_interfaces_are_named() -> None:
     cfg = experiment().cfg
-    cfg["hardware"]["command_interfaces"] = ["velocity"]
     with pytest.raises(IlcConfigError, match="command_interfaces"):
-        check_interfaces(cfg)
-    cfg["hardware"]["command_interfaces"] = ["position"]
-    cfg["hardware"]["trajectory_topic"] = "arm_controller/joint_trajectory"
+        check_interfaces(cfg.replace(hardware={"command_interfaces": ["velocity"]}))
     with pytest.raises(IlcConfigError, match="trajectory_topic"):
-        check_interfaces(cfg)
+        check_interfaces(cfg.replace(hardware={"command_interfaces": ["position"],
+                                               "trajectory_topic": "arm_controller/x"}))
 
 
 def test_message_round_trips_through_rclpy_and_yaml() -> None:
@@ -100,12 +98,12 @@ def test_message_round_trips_through_rclpy_and_yaml() -> None:
 def test_the_stock_omx_configuration() -> None:
     from pathlib import Path
 
-    from ilc_ros.core.config import load_config
+    from ilc_ros.core.config.schema import load_config
 
     cfg = load_config(Path(__file__).parents[2] / "config" / "hardware_trajectory.yaml")
-    hw = cfg["hardware"]
-    assert hw["interface"] == "trajectory" and hw["command_interfaces"] == ["position"]
-    assert hw["trajectory_topic"] == "/arm_controller/joint_trajectory"
-    assert cfg["trial"]["rate"] == 100.0  # the vendor's controller manager update_rate
-    assert cfg["robot"]["joints"] == ["joint1", "joint2", "joint3", "joint4"]
+    hw = cfg.hardware
+    assert hw.interface == "trajectory" and hw.command_interfaces == ("position",)
+    assert hw.trajectory_topic == "/arm_controller/joint_trajectory"
+    assert cfg.trial.rate == 100.0  # the vendor's controller manager update_rate
+    assert list(cfg.robot.joints) == ["joint1", "joint2", "joint3", "joint4"]
     assert isinstance(make_learner(Experiment(cfg)), ReferenceLearner)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.timing import TickStats
+from ilc_ros.core.sim.timing import TickStats
 from ilc_ros.core.trajectory import Knots, ReferenceTable
 from ilc_ros.core.trial import (
     FeedforwardPacer,

@@ -10,10 +10,10 @@ from __future__ import annotations
 from dataclasses import replace
 from typing import Any
 
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.learning import MemoryBook
-from ilc_ros.core.trajectory_plan import make_learner
-from ilc_ros.core.trajectory_trial import TrajectoryTrials
+from ilc_ros.core.laws.learning import MemoryBook
+from ilc_ros.core.protocol.jtc_plan import make_learner
+from ilc_ros.core.protocol.jtc_trial import TrajectoryTrials
+from ilc_ros.core.sim.experiment import Experiment
 from standin_jtc import JOINTS, JtcArm, Variant
 
 
@@ -29,7 +29,7 @@ def run_offline(cfg: dict[str, Any], variant: Variant, max_s: float = 2000.0,
     learner = make_learner(exp)
     book = MemoryBook(exp.make_monitor(), exp.zero_memory())
     t_ns = 1_000_000_000
-    seq = TrajectoryTrials(exp, learner, book, int(cfg["trial"]["iterations"]),
+    seq = TrajectoryTrials(exp, learner, book, int(cfg.trial.iterations),
                            clock=lambda: t_ns + round(wall_offset_s * 1e9))
     arm = JtcArm(variant)
     results, sent = [], []

@@ -48,10 +48,10 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 import rclpy
-from ilc_ros.core.config import validate_config
-from ilc_ros.core.experiment import build_model, build_plant
-from ilc_ros.core.plant import Plant
-from ilc_ros.realtime import lock_memory
+from ilc_ros.core.config.schema import validate_config
+from ilc_ros.core.sim.experiment import build_model, build_plant
+from ilc_ros.core.sim.plant import Plant
+from ilc_ros.host.realtime import lock_memory
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy

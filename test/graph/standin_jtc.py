@@ -41,10 +41,10 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
-from ilc_ros.core.config import validate_config
-from ilc_ros.core.experiment import build_model, build_plant
+from ilc_ros.core.config.schema import validate_config
+from ilc_ros.core.protocol.jtc_plan import Points
+from ilc_ros.core.sim.experiment import build_model, build_plant
 from ilc_ros.core.trajectory import Knots, hermite5
-from ilc_ros.core.trajectory_plan import Points
 
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 PUBLISHED_ORDER = ["joint3", "joint1", "joint4", "joint2"]  # names, not positions, count

@@ -6,7 +6,7 @@ trial 0's bag fits, trial 1's fills the disk. The recorder logs one line, seals 
 partial bag and tells the manager; the trial runs to its end and is stored; the run
 exits 1 with no traceback anywhere, and trial 0's bag reads back whole.
 
-Until ``core/sequencer.py`` ends the run on the recorder's ``fault`` (it waits for
+Until ``core/protocol/sequencer.py`` ends the run on the recorder's ``fault`` (it waits for
 ``recorded`` until its record timeout, 30 s), the runner's last line is that timeout, not
 the cause: the test then ends as an expected failure, after every other check.
 """
@@ -22,8 +22,7 @@ import pytest
 from conftest import ROOT, run_runner
 from ilc_ros.recording import bag_status, read_trial_bag, rmse_from_bag
 from ilc_ros.recording.reserve import RESERVE_FILE
-
-from ilc_ros import topics
+from ilc_ros.transport import topics
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]  # ~60 s: 20 s of trials, the timeout
 
@@ -57,8 +56,8 @@ def test_a_full_disk_stops_the_recording_not_the_graph(
     finally:
         subprocess.run(["umount", "-l", str(mnt)], check=False)
     if "the recorder did not close its bag" in last:
-        pytest.xfail("core/sequencer.py waits out RECORD_TIMEOUT instead of failing the run "
-                     f"on the recorder's fault; the runner's last line: {last!r}")
+        pytest.xfail("core/protocol/sequencer.py waits out RECORD_TIMEOUT instead of failing "
+                     f"the run on the recorder's fault; the runner's last line: {last!r}")
     assert "no space" in last, res.stderr
 
 

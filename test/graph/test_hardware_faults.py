@@ -127,7 +127,8 @@ def test_a_300_ms_freeze_mid_trial_aborts_it_and_the_arm_keeps_a_safe_command(
     out = tmp_path / "run"
     with _arm(tmp_path, ros_graph, "--variant", "heavy") as rec:
         proc = _into_trial_0(out, ros_graph)
-        pids = [pid for pid, cmd in processes_mentioning(str(out)) if "ilc_ros.composed" in cmd]
+        pids = [pid for pid, cmd in processes_mentioning(str(out))
+                if "ilc_ros.runner.composed" in cmd]
         assert pids
         for pid in pids:
             os.kill(pid, signal.SIGSTOP)
@@ -196,7 +197,7 @@ def test_a_mixer_killed_mid_homing_is_replaced_by_the_runners_final_command(
                 rec.read_text()).get("commands_received", 0) < 100):
             time.sleep(0.1)
         for pid, cmd in processes_mentioning(str(out)):
-            if "ilc_ros.composed" in cmd:
+            if "ilc_ros.runner.composed" in cmd:
                 os.kill(pid, signal.SIGKILL)
         code, stdout, stderr = _finish(proc)
     doc = _record(rec)

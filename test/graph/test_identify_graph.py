@@ -17,7 +17,7 @@ PLANT = ["plant.mass_scale=1.5", "plant.viscous=[0.24, 0.56, 0.37, 0.30]",
 
 def test_identification_from_the_bag_equals_offline(tmp_path: Path,
                                                     ros_graph: dict[str, str]) -> None:
-    from ilc_ros.identification import main
+    from ilc_ros.runner.identify import main
 
     sets = [a for k in PLANT for a in ("--set", k)]
     config = str(ROOT / "config" / "model.yaml")

@@ -10,16 +10,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import ROOT
-from ilc_ros.core.config import load_config
+from ilc_ros.core.config.schema import Config, load_config
 from jtc_offline import run_offline
 from standin_jtc import Variant
 
 
-def config(duration: float = 6.0, iterations: int = 3, **sets: object) -> dict:
-    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml",
-                      [f"{k}={v}" for k, v in sets.items()])
-    cfg["trial"]["duration"], cfg["trial"]["iterations"] = duration, iterations
-    return cfg
+def config(duration: float = 6.0, iterations: int = 3, **sets: object) -> Config:
+    return load_config(ROOT / "config" / "hardware_trajectory.yaml",
+                       [f"{k}={v}" for k, v in sets.items()]).replace(
+        trial={"duration": duration, "iterations": iterations})
 
 
 @pytest.mark.slow
@@ -79,10 +78,10 @@ def test_an_arm_on_another_clock_base_is_timed_by_its_own_stamps() -> None:
 
 
 def test_samples_without_velocity_are_differentiated() -> None:
-    from ilc_ros.core.experiment import Experiment
-    from ilc_ros.core.learning import MemoryBook
-    from ilc_ros.core.trajectory_plan import make_learner
-    from ilc_ros.core.trajectory_trial import TrajectoryTrials
+    from ilc_ros.core.laws.learning import MemoryBook
+    from ilc_ros.core.protocol.jtc_plan import make_learner
+    from ilc_ros.core.protocol.jtc_trial import TrajectoryTrials
+    from ilc_ros.core.sim.experiment import Experiment
 
     exp = Experiment(config(duration=1.0, iterations=0))
     seq = TrajectoryTrials(exp, make_learner(exp), MemoryBook(exp.make_monitor(),

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ROOT, run_and_kill, run_runner
-from ilc_ros.core.config import load_config
+from ilc_ros.core.config.schema import load_config
 from ilc_ros.core.metrics import PAPER_TABLE2
-from ilc_ros.offline import run_offline
+from ilc_ros.runner.offline import run_offline
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 
@@ -71,7 +71,7 @@ def test_realtime_stall_skips_the_missed_samples_and_learns_on(
     out = tmp_path / "run"
     res = run_and_kill(["--mode", "realtime", "--processes", "composed", "--config",
                         str(PAPER), "--iterations", "2", "--duration", "4", "--out", str(out),
-                        "--no-record", "--no-report"], ros_graph, out, "ilc_ros.composed",
+                        "--no-record", "--no-report"], ros_graph, out, "ilc_ros.runner.composed",
                        (out / "memory" / "trial_0001.npy").exists, delay=2.0, stall=0.15)
     assert res.returncode == 0, res.stdout + res.stderr
     trials = json.loads((out / "summary.json").read_text())["trials"]

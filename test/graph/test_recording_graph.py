@@ -17,11 +17,10 @@ import pytest
 import yaml
 from conftest import ROOT, processes_mentioning, run_and_kill, run_runner
 from ilc_ros.recording import bag_status, list_trial_bags, read_trial_bag, rmse_from_bag
+from ilc_ros.transport import topics
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
-
-from ilc_ros import topics
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]  # each test > ~20 s
 

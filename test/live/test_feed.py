@@ -9,7 +9,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 from foxglove_client import decode
-from ilc_ros.core.model import resolve_package_uri
+from ilc_ros.core.model.robot import resolve_package_uri
 from ilc_ros.live.arm import ArmKinematics, display_urdf, quat_from_rpy, quat_mul
 from ilc_ros.live.feed import (
     DESIRED,
@@ -20,8 +20,7 @@ from ilc_ros.live.feed import (
     cdr_string,
     cdr_tf,
 )
-
-from ilc_ros import topics
+from ilc_ros.transport import topics
 
 URDF = resolve_package_uri("package://ilc_ros/urdf/open_manipulator_x.urdf")
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]

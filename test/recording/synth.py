@@ -21,13 +21,12 @@ import numpy as np
 from builtin_interfaces.msg import Duration, Time
 from ilc_ros.recording import TrialBagWriter
 from ilc_ros.recording.reader import TRUE_JOINT_STATES
+from ilc_ros.transport import topics as tp
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
-
-from ilc_ros import topics as tp
 
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 PERIOD_NS = 1_000_000  # 1 kHz

@@ -28,14 +28,13 @@ from ilc_ros.recording import (
     rmse_from_bag,
 )
 from ilc_ros.recording.reader import TRUE_JOINT_STATES, deserialize_cdr
+from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
-
-from ilc_ros import topics as tp
 
 from . import synth
 

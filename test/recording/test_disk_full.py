@@ -34,10 +34,9 @@ from ilc_ros.recording import (
 from ilc_ros.recording.layout import BagWriteError
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag, _Server
 from ilc_ros.recording.reserve import RESERVE_FILE, DiskReserve
+from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-
-from ilc_ros import topics as tp
 
 from . import synth
 

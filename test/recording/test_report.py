@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from ilc_ros.core.metrics import rmse
 from ilc_ros.recording import BagError, TrialBagWriter, rmse_from_bag
-from ilc_ros.report import main, make_report
+from ilc_ros.report.run_report import main, make_report
 from matplotlib.image import imread
 
 from . import synth

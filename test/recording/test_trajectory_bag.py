@@ -9,16 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from ilc_ros.core.config import load_config
-from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.core.laws.reference_ilc import resample
 from ilc_ros.core.metrics import score
-from ilc_ros.core.reference_ilc import resample
-from ilc_ros.core.trajectory_plan import make_learner
+from ilc_ros.core.protocol.jtc_plan import make_learner
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.recording import TrialBagWriter, rmse_from_bag
 from ilc_ros.recording.export import best_trial, export_trial, sent_trajectory
-from ilc_ros.topics import trajectory_recorded
 from ilc_ros.transport.joint_trajectory import from_yaml, points_from_msg, points_msg
 from ilc_ros.transport.messages import reference_msg
+from ilc_ros.transport.topics import trajectory_recorded
 from rclpy.serialization import serialize_message
 
 from .synth import event, joint_state
@@ -29,8 +29,7 @@ START = 1_765_000_000_000_000_000
 
 
 def write_bag(run: Path) -> tuple[Experiment, np.ndarray, object]:
-    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml")
-    cfg["trial"]["duration"] = 2.0
+    cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml", ["trial.duration=2.0"])
     exp = Experiment(cfg)
     dq = np.full((exp.n_samples, 4), 0.002)
     sent = make_learner(exp).points(dq, START)
@@ -46,7 +45,7 @@ def write_bag(run: Path) -> tuple[Experiment, np.ndarray, object]:
     cols = [exp.joints.index(j) for j in order]
     for s, row in zip(stamps.tolist(), q, strict=True):
         msgs.append(("/joint_states", joint_state(s, order, row[cols]), s))
-    cfg_yaml = yaml.safe_dump(cfg, sort_keys=False)
+    cfg_yaml = yaml.safe_dump(cfg.to_dict(), sort_keys=False)
     bag = run / "bags" / "trial_0000"
     with TrialBagWriter(bag, trajectory_recorded(TOPIC), cfg_yaml,
                         ("/ilc/reference",), trial=0) as w:
@@ -55,7 +54,7 @@ def write_bag(run: Path) -> tuple[Experiment, np.ndarray, object]:
     (run / "summary.json").write_text(json.dumps({"trials": [
         {"index": 0, "status": "learning", "rmse": [0.01] * 4}]}))
     grid_q = resample(stamps, q, START, exp.period_ns, exp.n_samples,
-                      round(cfg["safety"]["watchdog_timeout"] * 1e9))
+                      round(cfg.safety.watchdog_timeout * 1e9))
     return exp, grid_q, sent
 
 

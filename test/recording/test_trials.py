@@ -15,9 +15,8 @@ from ilc_ros.recording.trials import (
     TrialBags,
     recorded_topics,
 )
+from ilc_ros.transport import topics
 from ilc_ros.transport.protocol import Abort, End, Fault, Prepare, Ready, Recorded, Shutdown
-
-from ilc_ros import topics
 
 N = 3  # samples a trial
 

@@ -28,12 +28,11 @@ from ilc_ros.recording import (
     type_description_hash,
 )
 from ilc_ros.recording.reader import deserialize_cdr
+from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-
-from ilc_ros import topics as tp
 
 from . import synth
 from .conftest import bag_of
@@ -332,7 +331,7 @@ def test_a_long_trial_is_written_whole(tmp_path: Path) -> None:
 
 def test_no_ros_import() -> None:
     """The recording library and the report work without ROS."""
-    code = ("import sys\nimport ilc_ros.recording, ilc_ros.report\n"
+    code = ("import sys\nimport ilc_ros.recording, ilc_ros.report.run_report\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')]\n"
             "assert not bad, bad\n")
     env = {**os.environ, "PYTHONPATH": str(REPO / "ilc_ros")}

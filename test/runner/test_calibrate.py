@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT
-from ilc_ros.core.config import load_config
-from ilc_ros.realtime import cpu_share, cpu_throttling
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.host.realtime import cpu_share, cpu_throttling
 from ilc_ros.runner.calibrate import (
     MAX_THROTTLED,
     OVERLOAD,
@@ -95,5 +95,5 @@ def test_the_demand_is_judged_against_the_quota() -> None:
 def test_the_calibration_trial_runs_faster_than_the_arm() -> None:
     cfg = load_config(ROOT / "config" / "hardware.yaml")
     cal = calibration_config(cfg)
-    assert cal["trial"]["rate"] == pytest.approx(OVERLOAD * cfg["trial"]["rate"])
-    assert cal["trial"]["iterations"] == 0 and cal["learning"]["monitor"] == "none"
+    assert cal.trial.rate == pytest.approx(OVERLOAD * cfg.trial.rate)
+    assert cal.trial.iterations == 0 and cal.learning.monitor == "none"

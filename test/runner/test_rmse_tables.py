@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import copy
-
 import pytest
 from conftest import ROOT
-from ilc_ros.core.config import load_config
-from ilc_ros.summary import is_paper_scenario, rmse_table_lines
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.recording.summary import is_paper_scenario, rmse_table_lines
 
 UR5 = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint",
        "wrist_2_joint", "wrist_3_joint"]
@@ -26,15 +24,17 @@ def test_eq33_on_the_four_joint_arm_is_the_papers_scenario(name: str) -> None:
     ("kind", "csv"),
 ])
 def test_another_trajectory_is_not(key: str, value: object) -> None:
-    cfg = copy.deepcopy(load_config(ROOT / "config" / "paper.yaml"))
-    cfg["trajectory"][key] = value
-    assert not is_paper_scenario(cfg)
+    doc = load_config(ROOT / "config" / "paper.yaml").to_dict()  # as a bag records it
+    doc["trajectory"][key] = value
+    assert not is_paper_scenario(doc)
 
 
 def test_another_arm_is_not() -> None:
-    cfg = copy.deepcopy(load_config(ROOT / "config" / "paper.yaml"))
-    cfg["robot"]["joints"] = UR5
-    assert not is_paper_scenario(cfg)
+    cfg = load_config(ROOT / "config" / "paper.yaml")
+    assert is_paper_scenario(cfg) and is_paper_scenario(cfg.to_dict())
+    doc = cfg.to_dict()
+    doc["robot"]["joints"] = UR5
+    assert not is_paper_scenario(doc)
     assert not is_paper_scenario({})  # a bag with no configuration claims nothing
 
 

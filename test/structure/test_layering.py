@@ -6,7 +6,11 @@ Rules (docs/design.md, "Layers"):
   (its configuration files are YAML), at any depth, a function's own imports included;
 - transport imports no node and no runner;
 - nodes import no runner;
-- no cycle, between modules or between rooms (``ilc_ros.<room>``), in module-level imports.
+- no cycle, between modules or between rooms (``ilc_ros.<room>``, ``ilc_ros.core.<room>``),
+  in module-level imports;
+- each room imports only the rooms docs/design.md's room table says it may, and the table
+  lists every room with exactly the rooms it imports (the diagram is the import graph);
+- the package root holds only ``__init__.py`` and rooms.
 
 Each rule is shown failing on a planted violation, so that none of them cannot fail.
 """
@@ -14,6 +18,7 @@ Each rule is shown failing on a planted violation, so that none of them cannot f
 from __future__ import annotations
 
 import ast
+import re
 import sys
 
 import pytest
@@ -21,6 +26,7 @@ from conftest import ROOT
 
 PKG = ROOT / "ilc_ros" / "ilc_ros"
 CORE_MAY_IMPORT = {"numpy", "scipy", "pinocchio", "yaml"}
+CORE_ROOMS = {p.parent.name for p in (PKG / "core").glob("*/__init__.py")}
 FORBIDDEN = {"transport": ("ilc_ros.nodes", "ilc_ros.runner"), "nodes": ("ilc_ros.runner",)}
 
 
@@ -48,7 +54,37 @@ def _imports(source: str, top_level: bool) -> list[str]:
 
 
 def _room(module: str) -> str:
-    return module.split(".")[1] if "." in module else ""
+    """``core.laws`` for ``ilc_ros.core.laws.design``, ``core`` for a core base module,
+    ``nodes`` for ``ilc_ros.nodes._common``; empty for the package itself."""
+    parts = module.split(".")
+    if len(parts) < 2:
+        return ""
+    if parts[1] == "core" and len(parts) > 2 and parts[2] in CORE_ROOMS:
+        return f"core.{parts[2]}"
+    return parts[1]
+
+
+def declared_rooms() -> dict[str, set[str]]:
+    """docs/design.md's room table: ``{room: rooms it may import}``."""
+    text = (ROOT / "docs" / "design.md").read_text()
+    text = text[text.index("## 1. Layers"):text.index("## 2. ")]
+    out = {}
+    for m in re.finditer(r"^\| `([\w.]+)` \|[^|]*\|([^|]*)\|$", text, re.M):
+        out[m.group(1)] = {r.strip() for r in m.group(2).split(",") if r.strip()}
+    return out
+
+
+def room_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """``{room: rooms its modules import}``, function-level imports included."""
+    modules = set(sources)
+    out: dict[str, set[str]] = {_room(m): set() for m in modules if _room(m)}
+    for mod, src in sources.items():
+        for name in _imports(src, top_level=False):
+            target = name if name in modules else name.rsplit(".", 1)[0]
+            if target in modules and _room(target) and _room(target) != _room(mod) \
+                    and _room(mod):
+                out[_room(mod)].add(_room(target))
+    return out
 
 
 def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -74,9 +110,16 @@ def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
     return None
 
 
-def violations(sources: dict[str, str]) -> list[str]:
-    """Every broken rule of the module docstring, one line each."""
+def violations(sources: dict[str, str],
+               declared: dict[str, set[str]] | None = None) -> list[str]:
+    """Every broken rule of the module docstring, one line each (``declared``: the room
+    table, docs/design.md's by default)."""
     out = []
+    declared = declared_rooms() if declared is None else declared
+    for room, deps in sorted(room_graph(sources).items()):
+        if room in declared and deps - declared[room]:
+            out.append(f"{room} imports {sorted(deps - declared[room])}, which docs/design.md "
+                       f"does not allow it")
     modules = set(sources)
     graph: dict[str, set[str]] = {}
     rooms: dict[str, set[str]] = {}
@@ -103,8 +146,22 @@ def violations(sources: dict[str, str]) -> list[str]:
 
 def test_the_package_keeps_its_layers() -> None:
     sources = package_sources()
-    assert {"ilc_ros.core.events", "ilc_ros.transport.protocol"} <= set(sources)
+    assert {"ilc_ros.core.protocol.events", "ilc_ros.transport.protocol"} <= set(sources)
     assert violations(sources) == []
+
+
+def test_the_room_table_is_the_import_graph() -> None:
+    """Every room is in the table, with exactly the rooms it imports: not a stale diagram."""
+    folders = {p.parent.relative_to(PKG).as_posix().replace("/", ".")
+               for p in PKG.glob("*/__init__.py")}
+    folders |= {f"core.{p.parent.name}" for p in (PKG / "core").glob("*/__init__.py")}
+    assert set(declared_rooms()) == folders
+    assert room_graph(package_sources()) == declared_rooms()
+
+
+def test_the_package_root_holds_only_rooms() -> None:
+    loose = sorted(p.name for p in PKG.glob("*.py") if p.name != "__init__.py")
+    assert loose == []
 
 
 PLANTED = {
@@ -124,6 +181,14 @@ PLANTED = {
     "a node imports the runner": (
         {"ilc_ros.nodes.x": "def f():\n    from ilc_ros.runner.cli import main\n"},
         "nodes imports ilc_ros.runner"),
+    "a room imports a higher room": (
+        {"ilc_ros.core.model.x": "from ilc_ros.core.sim import plant\n",
+         "ilc_ros.core.sim.plant": ""},
+        "core.model imports ['core.sim'], which docs/design.md does not allow it"),
+    "a core room cycle": (
+        {"ilc_ros.core.laws.a": "from ilc_ros.core.model import b\n",
+         "ilc_ros.core.model.b": "from ilc_ros.core.laws import c\n", "ilc_ros.core.laws.c": ""},
+        "room import cycle: core.laws -> core.model -> core.laws"),
     "a module cycle": (
         {"ilc_ros.live.a": "from ilc_ros.live import b\n",
          "ilc_ros.live.b": "import ilc_ros.live.a\n"},
@@ -145,5 +210,6 @@ def test_each_rule_fails_on_a_planted_violation(case: str) -> None:
 
 def test_what_the_core_may_import_passes() -> None:
     ok = {"ilc_ros.core.x": "import json\nimport numpy as np\nimport pinocchio\n"
-                            "from scipy.signal import butter\nfrom ilc_ros.core import events\n"}
+                            "from scipy.signal import butter\n"
+                            "from ilc_ros.core.protocol import events\n"}
     assert violations(ok) == []

@@ -16,7 +16,7 @@ def test_separate_start_order() -> None:
 
 
 def test_composed_container_order() -> None:
-    from ilc_ros.composed import NODE_CLASSES
+    from ilc_ros.runner.composed import NODE_CLASSES
 
     sim = [c.__name__ for c in NODE_CLASSES("sim", True)]
     # PD and the mixer first (the critical path), the manager last

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import load_config
+from ilc_ros.core.config.schema import load_config
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.sweep.objective import aggregate, parse_objective
 from ilc_ros.sweep.plan import Plan
@@ -118,7 +118,7 @@ def test_plan_resolves_points_and_checks_them_up_front(tmp_path: Path) -> None:
     assert plan.point_id(pts[0]) != plan.point_id(pts[1])
     assert plan.point_id(pts[0]) == plan.point_id({"learning.gamma": 0.3})
     tasks = plan.tasks(pts[0], done={(plan.point_id(pts[0]), 0)})
-    assert [t.seed for t in tasks] == [1] and tasks[0].cfg["seed"]["value"] == 1
+    assert [t.seed for t in tasks] == [1] and tasks[0].cfg.seed == 1
     bad = Plan(PAPER, [], [parse_param("trajectory.amplitude=1,4")])
     with pytest.raises(IlcConfigError) as err:  # inside the schema, outside the joints
         bad.preflight(grid_points(bad.params))
@@ -131,8 +131,8 @@ def test_plan_resolves_points_and_checks_them_up_front(tmp_path: Path) -> None:
     write_best(tmp_path / "best.yaml", cfg, "note\nsecond line")
     back = load_config(tmp_path / "best.yaml")
     drop = ("config_dir",)
-    assert {k: v for k, v in back.items() if k not in drop} == \
-        {k: v for k, v in cfg.items() if k not in drop}
+    assert {k: v for k, v in back.to_dict().items() if k not in drop} == \
+        {k: v for k, v in cfg.to_dict().items() if k not in drop}
 
 
 def test_task_runs_offline_caches_the_model_and_reports_failure() -> None:
@@ -150,7 +150,7 @@ def test_task_runs_offline_caches_the_model_and_reports_failure() -> None:
     assert not r2["model_built"]
     assert r2["status"] == "failed" and "trial 0 aborted at sample" in r2["reason"]
     assert len(r2["rmse"]) == 1  # stopped at the first aborted trial
-    from ilc_ros.offline import run_offline
+    from ilc_ros.runner.offline import run_offline
 
     ref = run_offline(good.cfg)  # the task's figures are the offline runner's
     assert np.array_equal(np.asarray(r["rmse"]), np.asarray(ref.rmse))
@@ -162,7 +162,7 @@ def test_values_are_written_as_yaml_numbers() -> None:
     assert value_text(1e-5) == "1.0e-05" and value_text([1e-5, 2.0]) == "[1.0e-05, 2.0]"
     assert parse_param("plant.sensor_noise=1e-5,2e-5").values == (1e-5, 2e-5)
     plan = Plan(PAPER, [], [parse_param("safety.max_tracking_error=1e-5")])
-    assert plan.resolve(grid_points(plan.params)[0])["safety"]["max_tracking_error"] == \
+    assert plan.resolve(grid_points(plan.params)[0]).safety.max_tracking_error.tolist() == \
         [1e-5] * 4
 
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from ilc_ros.core.config import load_config
-from ilc_ros.identification import main
-from ilc_ros.offline import run_offline
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.runner.identify import main
+from ilc_ros.runner.offline import run_offline
 
 HARDWARE = Path(__file__).resolve().parents[2] / "config" / "hardware.yaml"
 #: test/graph/standin_hardware.py's "unseen" arm, as plant keys

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import load_config
-from ilc_ros.offline import run_offline
+from ilc_ros.core.config.schema import load_config
+from ilc_ros.runner.offline import run_offline
 
 pytestmark = pytest.mark.slow
 

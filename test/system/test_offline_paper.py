@@ -20,10 +20,10 @@ from typing import Any
 
 import numpy as np
 import pytest
-from ilc_ros.core.config import load_config
-from ilc_ros.core.experiment import Experiment
+from ilc_ros.core.config.schema import load_config
 from ilc_ros.core.metrics import PAPER_TABLE2
-from ilc_ros.offline import OfflineResult, run_offline
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.runner.offline import OfflineResult, run_offline
 
 # The paper's 11 trials and the robust law's 50, offline: minutes on a loaded machine.
 pytestmark = pytest.mark.slow

@@ -6,9 +6,9 @@ import random
 
 import numpy as np
 import pytest
+from ilc_ros.core.control.joints import JointMap
+from ilc_ros.core.control.safety import StateGuard
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
-from ilc_ros.core.joints import JointMap
-from ilc_ros.core.safety import StateGuard
 from ilc_ros.transport.cdr import (
     CommandWriter,
     JointStateReader,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from ilc_ros.core import events
+from ilc_ros.core.protocol import events
 from ilc_ros.transport import protocol as evt
 
 EVENTS = [

@@ -10,7 +10,7 @@ for ``0 <= i < n_samples``; a stamp between grid points (hardware at another rat
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -19,18 +19,8 @@ from ilc_ros.core.trajectory import Knots, ReferenceTable
 
 __all__ = [
     "locate", "grid_index", "nearest_index", "interpolate", "TrialClock", "FeedforwardPacer",
-    "Announcement", "Handshake", "unmatched", "trial_samples",
+    "Announcement", "Handshake", "unmatched",
 ]
-
-
-def trial_samples(cfg: dict[str, Any], duration: float | None = None) -> tuple[int, int]:
-    """``(n_samples, scored_from)`` of a trial: ``trial.run_up`` plus ``duration`` (default
-    ``trial.duration``) on the control grid, and the first sample scored (after the run-up).
-    """
-    tr = cfg["trial"]
-    rate, run_up = float(tr["rate"]), float(tr.get("run_up", 0.0))
-    d = float(tr["duration"] if duration is None else duration)
-    return round((run_up + d) * rate), round(run_up * rate)
 
 
 def locate(ns: int, start_ns: int, period_ns: int, n_samples: int) -> tuple[int, float] | None:

@@ -25,11 +25,11 @@ from typing import Any
 
 import numpy as np
 
-from ilc_ros import topics
+from ilc_ros.core.control.joints import JointMap
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.joints import JointMap
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.live.arm import ArmKinematics, Quat, display_urdf
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import parse_joint_state
 from ilc_ros.transport.messages import reference_from_msg
 

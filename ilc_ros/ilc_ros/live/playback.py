@@ -18,8 +18,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from ilc_ros.core.config import validate_config
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.trial import trial_samples
 from ilc_ros.live.arm import ArmKinematics, display_urdf
 from ilc_ros.live.feed import (
     ROBOT_DESCRIPTION,
@@ -74,16 +74,16 @@ class RunPlayer:
     """
 
     def __init__(self, run_dir: Path) -> None:
-        from ilc_ros.core.model import resolve_package_uri
+        from ilc_ros.core.model.robot import resolve_package_uri
 
         try:
             doc = json.loads((run_dir / "summary.json").read_text())
         except (OSError, ValueError) as exc:
             raise IlcConfigError("RUN_DIR", str(run_dir), f"no summary.json: {exc}") from None
-        cfg = doc["config"]
-        self.joints = list(cfg["robot"]["joints"])
-        self.scored_from = trial_samples(cfg)[1]  # the run-up's samples are not scored
-        self.urdf = resolve_package_uri(cfg["robot"]["urdf"], Path(cfg.get("config_dir", ".")))
+        cfg = validate_config(doc["config"])
+        self.joints = list(cfg.robot.joints)
+        self.scored_from = cfg.scored_from  # the run-up's samples are not scored
+        self.urdf = resolve_package_uri(cfg.robot.urdf, Path(cfg.config_dir))
         spans = []
         for bag in sorted((run_dir / "bags").glob("trial_*")):
             m = _TRIAL.match(bag.name)

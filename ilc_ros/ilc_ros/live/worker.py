@@ -25,8 +25,8 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from ilc_ros import topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import cdr_stamp_ns
 
 __all__ = ["FeedProcess", "Decimator", "serve", "cost_line"]

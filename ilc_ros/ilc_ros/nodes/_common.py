@@ -1,8 +1,8 @@
 """What every node shares: QoS, parameters from the config schema, spinning, ``main``.
 
-Parameters are declared from :data:`ilc_ros.core.config.SCHEMA` (name ``section.key``,
+Parameters are declared from :data:`ilc_ros.core.config.schema.SCHEMA` (name ``section.key``,
 type, default and description from the one table) and the values are validated by the
-same :func:`~ilc_ros.core.config.validate_config` the offline runner uses.
+same :func:`~ilc_ros.core.config.schema.validate_config` the offline runner uses.
 """
 
 from __future__ import annotations
@@ -28,14 +28,14 @@ from rclpy.task import Future
 from rclpy.timer import Timer
 from sensor_msgs.msg import JointState
 
-from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
-from ilc_ros.core.config import SCHEMA, validate_config
+from ilc_ros.core.config.schema import SCHEMA, validate_config
+from ilc_ros.core.control.safety import StateGuard
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.core.model import RobotModel
-from ilc_ros.core.safety import StateGuard
+from ilc_ros.core.model.robot import RobotModel
+from ilc_ros.host.realtime import MIN_IDLE, NODE_RTTIME_US, IdleGuard, apply_priority, sleep_until
 from ilc_ros.nodes import _local
-from ilc_ros.realtime import MIN_IDLE, NODE_RTTIME_US, IdleGuard, apply_priority, sleep_until
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import JointStateReader
 from ilc_ros.transport.messages import raw_joint_state
 
@@ -88,11 +88,14 @@ class IlcNode(Node):
     ----------
     name : str
         Node name.
-    sections : sequence of str
-        Config sections this node needs; their keys are declared as parameters.
+
+
+    Every key of every section is declared as a parameter, so that a node always holds
+    the user's values: one that declared only some sections would read schema defaults
+    for the rest without a word.
     """
 
-    def __init__(self, name: str, sections: Sequence[str], **kwargs: Any) -> None:
+    def __init__(self, name: str, **kwargs: Any) -> None:
         super().__init__(name, **kwargs)
         self.exit_code: int | None = None
         self.mode = str(self.declare_parameter(
@@ -101,9 +104,7 @@ class IlcNode(Node):
         if self.mode not in MODES:
             raise IlcConfigError("mode", self.mode, f"expected one of {list(MODES)}")
         raw: dict[str, Any] = {}
-        for sec in ("robot", *sections):
-            if sec in raw:
-                continue
+        for sec in SCHEMA:
             raw[sec] = {}
             for key, spec in SCHEMA[sec].items():
                 desc = ParameterDescriptor(description=spec.doc, type=_PTYPE[spec.kind])
@@ -119,7 +120,7 @@ class IlcNode(Node):
         if "seed" in raw:
             raw["seed"] = raw["seed"]["value"]
         self.cfg = validate_config(raw)
-        self.joints: list[str] = list(self.cfg["robot"]["joints"])
+        self.joints: list[str] = list(self.cfg.robot.joints)
         self.rejected: dict[str, int] = {}
         self._reject_logged: dict[str, float] = {}
         #: this node's CDR reader (its name-block memory is the node's own)
@@ -190,7 +191,7 @@ class IlcNode(Node):
         return self.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
     def state_guard(self, model: RobotModel) -> StateGuard:
-        """A :class:`~ilc_ros.core.safety.StateGuard` for ``robot.*`` and ``model``'s limits."""
+        """A :class:`~ilc_ros.core.control.safety.StateGuard` for ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
 
     def admit_state(self, guard: StateGuard, msg: JointState | bytes, velocity: bool = True
@@ -246,14 +247,14 @@ def spin_nodes(nodes: Sequence[IlcNode], handled: int = 0) -> int:
     completes, in slices of at most 0.1 s: every event is dispatched inside the C++ loop,
     which blocks in the kernel while there is none. With a paced node (the real-time
     plant) the slice ends :data:`WAKE_GUARD` before its next deadline; the loop then
-    sleeps in the kernel until the deadline itself (:func:`~ilc_ros.realtime.sleep_until`),
+    sleeps in the kernel until the deadline itself (:func:`~ilc_ros.host.realtime.sleep_until`),
     dispatches what arrived meanwhile, and runs the node's paced action. With a
     :class:`~ilc_ros.nodes._local.LocalBus` (the composed layout) the messages posted in
     process are delivered here, between the executor's waits: in lockstep in bursts of
     :data:`BUS_BURST`, in real time right after the paced action. It never polls
     or busy-waits: under SCHED_FIFO a loop that does not sleep loses 50 ms of every
     second to the kernel's starvation guard, and ``RLIMIT_RTTIME`` kills it after a few
-    seconds (:mod:`ilc_ros.realtime`). :class:`~ilc_ros.realtime.IdleGuard` makes the
+    seconds (:mod:`ilc_ros.host.realtime`). :class:`~ilc_ros.host.realtime.IdleGuard` makes the
     thread block once per period even when it is late. A Ctrl-C or SIGTERM beyond the
     ``handled`` ones so far raises KeyboardInterrupt here, between callbacks.
 

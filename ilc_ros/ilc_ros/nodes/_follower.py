@@ -13,11 +13,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.errors import IlcError
 from ilc_ros.core.trial import FeedforwardPacer, Handshake, TrialClock, unmatched
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import JointStateWriter, cdr_stamp_ns
 from ilc_ros.transport.messages import reference_from_msg
 from ilc_ros.transport.protocol import Event, Prepare, Ready, Start, parse_event, to_msg
@@ -35,9 +35,9 @@ class TrialFollower(IlcNode):
     ``readers``: the nodes that must hear the contribution (the mixer, for PD the ILC too).
     """
 
-    def __init__(self, name: str, sections: list[str], effort_topic: str,
+    def __init__(self, name: str, effort_topic: str,
                  readers: int = 1, **kwargs: Any) -> None:
-        super().__init__(name, sections, **kwargs)
+        super().__init__(name, **kwargs)
         self.handshake = Handshake()
         self.out = JointStateWriter(self.joints)
         self.pub = self.create_publisher(JointState, effort_topic, STATE_QOS)
@@ -126,9 +126,9 @@ class FeedforwardFollower(TrialFollower):
     names (the next one on the simulated grid), and sample 0 at ``start``.
     """
 
-    def __init__(self, name: str, sections: list[str], effort_topic: str,
+    def __init__(self, name: str, effort_topic: str,
                  **kwargs: Any) -> None:
-        super().__init__(name, sections, effort_topic, **kwargs)
+        super().__init__(name, effort_topic, **kwargs)
         # Hardware stamps are not on a known grid: answer each sample itself there.
         self.pacer = FeedforwardPacer(self.mode != "hardware")
         self.first_sent = -1

@@ -33,15 +33,13 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
-from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.core.trial import trial_samples
 from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run, untaken
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
 from ilc_ros.recording.reserve import reserve_size
 from ilc_ros.recording.trials import BagFailed, Outcome, TrialBags, recorded_topics
+from ilc_ros.transport import topics
 from ilc_ros.transport.protocol import Ready, Shutdown, parse_event, to_msg
 
 _TYPES = {"sensor_msgs/msg/JointState": JointState, "rosgraph_msgs/msg/Clock": ClockMsg,
@@ -58,7 +56,7 @@ class BagRecorderNode(IlcNode):
     """Writes ``bags/trial_XXXX`` under ``manager.out_dir``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("bag_recorder", [s for s in SCHEMA if s != "robot"], **kwargs)
+        super().__init__("bag_recorder", **kwargs)
         out = self.declare_parameter("manager.out_dir", "", ParameterDescriptor(
             description="run directory; bags go to its bags/ (required)")).value
         if not out:
@@ -66,10 +64,10 @@ class BagRecorderNode(IlcNode):
         waited = bool(self.declare_parameter("manager.wait_recorder", False).value)
         bags = Path(str(out)) / "bags"
         bags.mkdir(parents=True, exist_ok=True)
-        self.config_yaml = yaml.safe_dump(self.cfg, sort_keys=False)
+        self.config_yaml = yaml.safe_dump(self.cfg.to_dict(), sort_keys=False)
         self.recorded = recorded_topics(self.mode)
-        if self.mode == "hardware" and self.cfg["hardware"]["interface"] == "trajectory":
-            self.recorded = topics.trajectory_recorded(self.cfg["hardware"]["trajectory_topic"])
+        if self.mode == "hardware" and self.cfg.hardware.interface == "trajectory":
+            self.recorded = topics.trajectory_recorded(self.cfg.hardware.trajectory_topic)
         self.latched = [t for t in topics.LATCHED_TOPICS if t in self.recorded]
         self.worker = BagWriterProcess()  # writes the bags, on the other core
         self.bags = TrialBags(bags, self.recorded, self.mode == "lockstep", self.open_bag,
@@ -95,7 +93,7 @@ class BagRecorderNode(IlcNode):
         self.steady_timer(DRAIN_PERIOD[self.mode if bus is not None else "lockstep"], self.tick)
 
     def open_bag(self, path: Path, trial: int) -> OffloadedBag:
-        reserve = reserve_size(trial_samples(self.cfg)[0], len(self.joints))  # reserve.py
+        reserve = reserve_size(self.cfg.n_samples, len(self.joints))  # reserve.py
         return OffloadedBag(self.worker, path, self.recorded, self.config_yaml,
                             latched=self.latched, trial=trial, reserve=reserve)
 

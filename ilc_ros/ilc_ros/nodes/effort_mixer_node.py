@@ -11,24 +11,23 @@ closed in time or a joint at its limit brakes it for the run. The rules are :cla
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 
-from ilc_ros import topics
+from ilc_ros.core.control.joints import JointMap
+from ilc_ros.core.control.mixer import Action, Command, Fault, Trip
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import build_model
-from ilc_ros.core.joints import JointMap
-from ilc_ros.core.mixer import Action, Command, Fault, Trip, build_mixer
+from ilc_ros.core.sim.experiment import build_mixer, build_model
 from ilc_ros.core.trial import unmatched
 from ilc_ros.nodes._common import EVENT_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.transport import protocol as ev_
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import CommandWriter, JointStateWriter
 from ilc_ros.transport.protocol import Abort, End, Prepare, Ready, Shutdown, Start, parse_event
 
-#: The contributions' topics, in :data:`ilc_ros.core.mixer.SOURCES` order.
+#: The contributions' topics, in :data:`ilc_ros.core.control.mixer.SOURCES` order.
 SOURCES = (topics.EFFORT_ID, topics.EFFORT_FB, topics.EFFORT_ILC)
 
 
@@ -37,9 +36,7 @@ class EffortMixerNode(IlcNode):
     feeds it and carries out its actions."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("effort_mixer", ["safety", "controller", "design", "trajectory",
-                                          "trial", "learning"], **kwargs)
-        self.cfg["config_dir"] = str(Path.cwd())
+        super().__init__("effort_mixer", **kwargs)
         model = build_model(self.cfg)
         self.mixer, lines = build_mixer(self.cfg, model, self.mode == "hardware", SOURCES)
         if lines:  # the loop's latency budget and the brake

@@ -8,18 +8,16 @@ with the nominal model (feedforward depends on trial time only); per
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 from sensor_msgs.msg import JointState
 
-from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray
-from ilc_ros.core.experiment import build_model, id_table
+from ilc_ros.core.sim.experiment import build_model, id_table
 from ilc_ros.core.trajectory import ReferenceTable
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
+from ilc_ros.transport import topics
 from ilc_ros.transport.protocol import Event, Prepare, Start
 
 
@@ -27,8 +25,7 @@ class IdControllerNode(FeedforwardFollower):
     """Feedforward ``tau_id`` from ``robot.urdf`` (the nominal model)."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("id_controller", [], topics.EFFORT_ID, **kwargs)
-        self.cfg["config_dir"] = str(Path.cwd())
+        super().__init__("id_controller", topics.EFFORT_ID, **kwargs)
         self.model = build_model(self.cfg)
         self.table: FloatArray | None = None
         self.tables: list[tuple[ReferenceTable, FloatArray]] = []

@@ -9,23 +9,22 @@ the manager ends the trial applies the learning law and publishes the result on
 from __future__ import annotations
 
 import time
-from pathlib import Path
 
 import numpy as np
 from rclpy.clock import Clock, ClockType
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray
 
-from ilc_ros import topics
 from ilc_ros.core.checks import FloatArray, array_crc
+from ilc_ros.core.control.joints import JointMap
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import build_law
 from ilc_ros.core.filters import fill_gaps
-from ilc_ros.core.joints import JointMap
-from ilc_ros.core.learning import LearningLaw
+from ilc_ros.core.laws.learning import LearningLaw
+from ilc_ros.core.sim.experiment import build_law
 from ilc_ros.core.trial import TrialClock, nearest_index
 from ilc_ros.nodes._common import LATCHED_QOS, STATE_QOS, run
 from ilc_ros.nodes._follower import FeedforwardFollower
+from ilc_ros.transport import topics
 from ilc_ros.transport.messages import feedforward_from_msg, feedforward_msg
 from ilc_ros.transport.protocol import Abort, End, Event, Learned, Prepare, Start, to_msg
 
@@ -38,10 +37,7 @@ class IlcControllerNode(FeedforwardFollower):
     """Feedforward ``tau_ilc`` and the update of ``learning.*``."""
 
     def __init__(self, **kwargs: object) -> None:
-        # The model law is built from the arm's model, PD and reference: their sections too.
-        super().__init__("ilc_controller", ["learning", "trial", "controller", "trajectory",
-                                            "design"], topics.EFFORT_ILC, **kwargs)
-        self.cfg["config_dir"] = str(Path.cwd())  # the runner passes absolute paths
+        super().__init__("ilc_controller", topics.EFFORT_ILC, **kwargs)
         self.law: LearningLaw = build_law(self.cfg)
         self.jmap = JointMap(self.joints)
         self.memory: FloatArray | None = None

@@ -1,6 +1,6 @@
 """Iteration manager: runs trials 0..N, scores them, owns and stores the ILC memory.
 
-The protocol is :class:`~ilc_ros.core.sequencer.Sequencer`'s: this node feeds it and
+The protocol is :class:`~ilc_ros.core.protocol.sequencer.Sequencer`'s: this node feeds it and
 carries out its actions. The run goes to ``manager.out_dir``: summary.json, memory/.
 """
 
@@ -16,15 +16,14 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
-from ilc_ros.core import actions as act
-from ilc_ros.core.actions import SystemClock
-from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.sequencer import Sequencer
+from ilc_ros.core.protocol import actions as act
+from ilc_ros.core.protocol.actions import SystemClock
+from ilc_ros.core.protocol.sequencer import Sequencer
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.summary import RunSummary, load_memory, resume_point, save_memory
+from ilc_ros.recording.summary import RunSummary, load_memory, resume_point, save_memory
+from ilc_ros.transport import topics
 from ilc_ros.transport.messages import feedforward_from_msg, feedforward_msg, reference_msg
 from ilc_ros.transport.protocol import parse_event, to_msg
 
@@ -40,7 +39,7 @@ class IterationManagerNode(IlcNode):
     """The experiment of every config section, written to ``manager.out_dir``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("iteration_manager", [s for s in SCHEMA if s != "robot"], **kwargs)
+        super().__init__("iteration_manager", **kwargs)
         out = self.declare_parameter("manager.out_dir", "", ParameterDescriptor(
             description="run directory: summary.json, memory/ (required)")).value
         if not out:
@@ -51,9 +50,8 @@ class IterationManagerNode(IlcNode):
         self.out = Path(str(out))
         resume = bool(self.declare_parameter("manager.resume", False, ParameterDescriptor(
             description="continue the run in out_dir from its last complete trial")).value)
-        self.cfg["config_dir"] = str(Path.cwd())
         exp = Experiment(self.cfg)
-        iterations = int(self.cfg["trial"]["iterations"])
+        iterations = int(self.cfg.trial.iterations)
         self.summary = _Store(self.out, self.mode, self.cfg, duration=exp.duration,
                               iterations=iterations)
         self.seq = Sequencer(exp, self.cfg, self.mode, self.summary, SystemClock(),

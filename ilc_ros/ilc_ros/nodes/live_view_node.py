@@ -25,12 +25,11 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
-from ilc_ros.core.model import resolve_package_uri
-from ilc_ros.core.trial import trial_samples
+from ilc_ros.core.model.robot import resolve_package_uri
 from ilc_ros.live.worker import Decimator, FeedProcess, cost_line
 from ilc_ros.nodes import _local
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, IlcNode, run, untaken
+from ilc_ros.transport import topics
 
 #: Period of the bulk take [s]: lockstep (one take of ~70 samples), and real time, where
 #: the take shares the plant's thread in the composed layout and must stay short.
@@ -47,7 +46,7 @@ class LiveViewNode(IlcNode):
     """Serves ``live.address`` (empty: no server, the progress file only)."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("live_view", ["trial", "live"], **kwargs)
+        super().__init__("live_view", **kwargs)
         p = self.declare_parameter
         address = str(p("live.address", "", ParameterDescriptor(
             description="HOST:PORT of the Foxglove server; empty: none")).value)
@@ -55,14 +54,14 @@ class LiveViewNode(IlcNode):
             description="write logs/progress.json for the runner's line")).value)
         out = str(p("manager.out_dir", "", ParameterDescriptor(description="run directory")).value)
         # Every k-th sample: a plot needs no 1 kHz, and each message costs the view.
-        rate, live_rate = self.cfg["trial"]["rate"], self.cfg["live"]["rate"]
+        rate, live_rate = self.cfg.trial.rate, self.cfg.live.rate
         self.period_ns = round(1e9 / rate)
         self.keep = Decimator(max(1, round(rate / live_rate)) if live_rate > 0 else 1,
                               self.period_ns).keep
         self.feed = FeedProcess({
             "joints": self.joints, "address": address, "period_ns": self.period_ns,
-            "scored_from": trial_samples(self.cfg)[1],
-            "urdf": str(resolve_package_uri(self.cfg["robot"]["urdf"])),
+            "scored_from": self.cfg.scored_from,
+            "urdf": str(resolve_package_uri(self.cfg.robot.urdf)),
             "progress": str(Path(out) / "logs" / "progress.json") if progress and out else ""})
         if address:
             self.get_logger().info(f"Foxglove server on ws://{address} (port {self.feed.port})")

@@ -8,22 +8,21 @@ from __future__ import annotations
 
 from sensor_msgs.msg import JointState
 
-from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import build_envelope, build_model, build_pd
+from ilc_ros.core.sim.experiment import build_envelope, build_model, build_pd
 from ilc_ros.core.trial import TrialClock
 from ilc_ros.nodes._common import STATE_QOS, run
 from ilc_ros.nodes._follower import TrialFollower
+from ilc_ros.transport import topics
 from ilc_ros.transport.protocol import Abort, Event, Prepare, Start, to_msg
 
 
 class PdControllerNode(TrialFollower):
-    """The PD feedback of ``controller.*``; see :class:`ilc_ros.core.controllers.PDController`."""
+    """The PD feedback of ``controller.*`` (``core.control.controllers.PDController``)."""
 
     def __init__(self, **kwargs: object) -> None:
         # readers: the mixer and the ILC node (which learns from the feedback)
-        super().__init__("pd_controller", ["controller", "safety"], topics.EFFORT_FB,
-                         readers=2, **kwargs)
+        super().__init__("pd_controller", topics.EFFORT_FB, readers=2, **kwargs)
         self.pd = build_pd(self.cfg)
         model = build_model(self.cfg)
         self.guard = self.state_guard(model)

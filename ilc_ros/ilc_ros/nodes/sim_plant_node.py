@@ -1,6 +1,6 @@
 """Simulated arm: the core plant behind ``/joint_states`` and ``/effort_controller/commands``.
 
-The trial protocol and its loops are :class:`ilc_ros.core.simloop.SimSession`'s; this node
+The trial protocol and its loops are :class:`ilc_ros.core.sim.loop.SimSession`'s; this node
 converts and publishes, with ``/clock`` (lockstep), ``/sim_plant/reset``, the true trajectory.
 """
 
@@ -9,7 +9,6 @@ from __future__ import annotations
 import gc
 import time
 from collections.abc import Callable
-from pathlib import Path
 
 from rosgraph_msgs.msg import Clock as ClockMsg
 from sensor_msgs.msg import JointState
@@ -17,11 +16,11 @@ from std_msgs.msg import Float64MultiArray, String
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import realtime, topics
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.core.simloop import DONE, SimSession, Step, check_command
+from ilc_ros.core.sim.loop import DONE, SimSession, Step, check_command
+from ilc_ros.host import realtime
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.transport import protocol as ev_
+from ilc_ros.transport import protocol, topics
 from ilc_ros.transport.cdr import NS, JointStateWriter, cdr_stamp_ns, parse_float64_array
 from ilc_ros.transport.messages import feedforward_msg, reference_from_msg
 
@@ -29,10 +28,9 @@ from ilc_ros.transport.messages import feedforward_msg, reference_from_msg
 class SimPlantNode(IlcNode):
     """The plant of ``plant.*`` at ``trial.rate``; the protocol is :class:`SimSession`'s."""
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("sim_plant", ["plant", "trial", "graph", "seed"], **kwargs)
+        super().__init__("sim_plant", **kwargs)
         if self.mode == "hardware":
             raise IlcConfigError("mode", self.mode, "sim_plant_node has no place in hardware mode")
-        self.cfg["config_dir"] = str(Path.cwd())
         self.sim = SimSession.from_config(self.cfg, self.mode == "lockstep",
                                           realtime.cpu_throttling)  # a starved CPU quota
         self.js_out = JointStateWriter(self.joints)
@@ -59,20 +57,20 @@ class SimPlantNode(IlcNode):
             self.get_logger().error(f"bad {topics.REFERENCE}: {exc}")
 
     def on_event(self, msg: String) -> None:
-        ev = ev_.parse_event(msg)
-        if isinstance(ev, ev_.Prepare):
+        ev = protocol.parse_event(msg)
+        if isinstance(ev, protocol.Prepare):
             self.sim.handshake.pending = ev
-        elif isinstance(ev, ev_.Start) and self.sim.start(ev.trial, time.time_ns(),
+        elif isinstance(ev, protocol.Start) and self.sim.start(ev.trial, time.time_ns(),
                                                           time.perf_counter()):
-            self.events.publish(ev_.to_msg(ev_.Started(ev.trial)))
+            self.events.publish(protocol.to_msg(protocol.Started(ev.trial)))
             if self.mode == "lockstep":
                 self.publish_sample(0)
             else:  # (collected at the reset); sample 0 is due: end the executor's wait
                 gc.disable()
                 self.wake_spin()
-        elif isinstance(ev, ev_.Abort):
+        elif isinstance(ev, protocol.Abort):
             self.end_trial("aborted")
-        elif isinstance(ev, ev_.Shutdown):
+        elif isinstance(ev, protocol.Shutdown):
             self.finish(0)
 
     def on_reset(self, req: Trigger.Request, resp: Trigger.Response) -> Trigger.Response:
@@ -126,7 +124,7 @@ class SimPlantNode(IlcNode):
             return
         # The trial's truth in one message: no callback per sample on the critical path.
         self.truth.publish(feedforward_msg(ended[0]))
-        self.events.publish(ev_.to_msg(ev_.PlantDone(self.sim.trial, status, ended[1])))
+        self.events.publish(protocol.to_msg(protocol.PlantDone(self.sim.trial, status, ended[1])))
         if self.mode == "realtime":
             gc.enable()
 

@@ -1,6 +1,6 @@
 """Trajectory trials (``hardware.interface: trajectory``): ilc_ros on a stock
 JointTrajectoryController, no Python in the servo loop. Adapter of the core's
-:class:`~ilc_ros.core.trajectory_trial.TrajectoryTrials`: samples, a 10 ms timer and the
+:class:`~ilc_ros.core.protocol.jtc_trial.TrajectoryTrials`: samples, a 10 ms timer and the
 recorder's answers in; trajectories, reference, memories, events and the run directory out.
 """
 
@@ -17,16 +17,15 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
 from trajectory_msgs.msg import JointTrajectory
 
-from ilc_ros import topics
-from ilc_ros.core.config import SCHEMA
 from ilc_ros.core.errors import IlcConfigError, IlcError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.core.learning import MemoryBook
-from ilc_ros.core.trajectory_plan import make_learner
-from ilc_ros.core.trajectory_trial import TrajectoryTrials, TrialResult
+from ilc_ros.core.laws.learning import MemoryBook
+from ilc_ros.core.protocol.jtc_plan import make_learner
+from ilc_ros.core.protocol.jtc_trial import TrajectoryTrials, TrialResult
+from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
-from ilc_ros.summary import RunSummary, save_memory
+from ilc_ros.recording.summary import RunSummary, save_memory
 from ilc_ros.transport import protocol as pr
+from ilc_ros.transport import topics
 from ilc_ros.transport.joint_trajectory import points_msg
 from ilc_ros.transport.messages import feedforward_msg, ns_time, reference_msg
 
@@ -39,7 +38,7 @@ class TrajectoryTrialNode(IlcNode):
     """Runs trials 0..N through ``hardware.trajectory_topic``; writes ``manager.out_dir``."""
 
     def __init__(self, **kwargs: object) -> None:
-        super().__init__("trajectory_trials", [s for s in SCHEMA if s != "robot"], **kwargs)
+        super().__init__("trajectory_trials", **kwargs)
         desc, self.built = ParameterDescriptor, JointTrajectory()
         out = self.declare_parameter("manager.out_dir", "", desc(
             description="run directory: summary.json, memory/ (required)")).value
@@ -52,9 +51,9 @@ class TrajectoryTrialNode(IlcNode):
             raise IlcConfigError("--resume", str(out), "trajectory trials cannot resume yet")
         if self.mode != "hardware":
             raise IlcConfigError("mode", self.mode, "trajectory trials run in hardware mode")
-        self.out, self.cfg["config_dir"] = Path(str(out)), str(Path.cwd())
+        self.out = Path(str(out))
         self.exp = Experiment(self.cfg)
-        learner, iterations = make_learner(self.exp), int(self.cfg["trial"]["iterations"])
+        learner, iterations = make_learner(self.exp), int(self.cfg.trial.iterations)
         book = MemoryBook(self.exp.make_monitor(), self.exp.zero_memory())
         self.seq = TrajectoryTrials(self.exp, learner, book, iterations, wait_recorder=wait,
                                     clock=lambda: self.get_clock().now().nanoseconds)
@@ -63,7 +62,7 @@ class TrajectoryTrialNode(IlcNode):
                                   memory_unit=learner.unit)
         save_memory(self.out, 0, book.memory)
         self.guard, self.t_wall = self.state_guard(self.exp.model), time.perf_counter()
-        topic = str(self.cfg["hardware"]["trajectory_topic"])
+        topic = str(self.cfg.hardware.trajectory_topic)
         self.traj_pub = self.create_publisher(JointTrajectory, topic, TRAJECTORY_QOS)
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
         self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)

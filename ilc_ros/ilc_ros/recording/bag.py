@@ -14,16 +14,16 @@ import yaml
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.control.joints import JointMap
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.joints import JointMap
-from ilc_ros.core.reference_ilc import resample
+from ilc_ros.core.laws.reference_ilc import resample
 from ilc_ros.core.trajectory import ReferenceTable
-from ilc_ros.core.trial import grid_index, trial_samples
+from ilc_ros.core.trial import grid_index
 from ilc_ros.recording.catalog import mcap_metadata, trial_index_of
 from ilc_ros.recording.layout import BAG_METADATA, CONFIG_ATTACHMENT, CONFIG_METADATA, BagError
 from ilc_ros.recording.recovery import bag_status
+from ilc_ros.transport import topics as tp
 from ilc_ros.transport.messages import feedforward_from_msg, reference_from_msg, stamp_ns
 from ilc_ros.transport.protocol import Start, event_from_dict
 
@@ -76,7 +76,7 @@ class _Grid:
         self.jmap = JointMap(joints)  # the nodes' joint map
 
     def sample(self, ns: int) -> int | None:
-        """The grid sample stamped ``ns`` [ns] (:func:`~ilc_ros.core.trial.grid_index`)."""
+        """The grid sample stamped ``ns`` [ns] (see ``core.protocol.trial.grid_index``)."""
         i = grid_index(ns, self.start_ns, self.period_ns, self.n_samples)
         return None if i < 0 else i
 
@@ -155,10 +155,12 @@ def _reference(msg: Any, grid: tuple[int, int, int] | None
 
 def _grid_of(config: dict[str, Any]) -> tuple[int, int, int] | None:
     """``(n_samples, period_ns, scored_from)`` of a trial from its configuration, as
-    Experiment forms them (:func:`~ilc_ros.core.trial.trial_samples`)."""
+    ``Config.samples`` forms them (a record of any version, so read leniently)."""
     try:
-        n_s, first = trial_samples(config)
-        return n_s, round(1e9 / float(config["trial"]["rate"])), first
+        tr = config["trial"]
+        rate, run_up = float(tr["rate"]), float(tr.get("run_up", 0.0))
+        n_s, first = round((run_up + float(tr["duration"])) * rate), round(run_up * rate)
+        return n_s, round(1e9 / rate), first
     except (KeyError, TypeError, ValueError, ZeroDivisionError):
         return None
 
@@ -305,7 +307,7 @@ class OpenBag:
     def resampled(self, topic: str, field: str = "position") -> FloatArray:
         """``field`` of a JointState topic stamped off the grid (a real arm's clock),
         interpolated onto it as the trajectory trials score them
-        (:func:`ilc_ros.core.reference_ilc.resample`)."""
+        (:func:`ilc_ros.core.laws.reference_ilc.resample`)."""
         rows: dict[int, np.ndarray] = {}
         for _, msg in self.msgs(topic):
             try:

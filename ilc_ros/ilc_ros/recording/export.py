@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_ros.core.trajectory_plan import Points
+from ilc_ros.core.protocol.jtc_plan import Points
 from ilc_ros.recording.bag import OpenBag
 from ilc_ros.recording.catalog import list_trial_bags, trial_index_of
 from ilc_ros.recording.layout import BagError
-from ilc_ros.summary import atomic_write_bytes
+from ilc_ros.recording.summary import atomic_write_bytes
 
 __all__ = ["best_trial", "sent_trajectory", "csv_text", "export_trial"]
 

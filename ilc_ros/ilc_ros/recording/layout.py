@@ -18,7 +18,7 @@ from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
 
 from ilc_ros.core.errors import IlcError
-from ilc_ros.summary import atomic_write_bytes
+from ilc_ros.recording.summary import atomic_write_bytes
 
 __all__ = [
     "BagError", "BagWriteError", "BagStatus", "TopicSpec", "mcap_file", "mcap_file_name",

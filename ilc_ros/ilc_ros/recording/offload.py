@@ -34,7 +34,7 @@ from multiprocessing.connection import Connection
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.realtime import drop_priority
+from ilc_ros.host.realtime import drop_priority
 from ilc_ros.recording.layout import BagError, BagWriteError, os_error_text
 from ilc_ros.recording.reserve import RESERVE_FILE, DiskReserve
 from ilc_ros.recording.writer import TrialBagWriter

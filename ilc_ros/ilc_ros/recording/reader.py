@@ -1,6 +1,6 @@
 """Read a trial bag back into numpy arrays on the trial's time grid (no ROS needed).
 
-Conventions (:mod:`ilc_ros.topics`; docs/design.md, section 2):
+Conventions (:mod:`ilc_ros.transport.topics`; docs/design.md, section 2):
 
 - ``/ilc/reference`` (JointTrajectory) defines the grid: ``header.stamp`` = trial start
   ``start_ns``; point ``i`` has ``time_from_start = i * period_ns`` and holds q_d, q̇_d, q̈_d
@@ -27,7 +27,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ilc_ros import topics as tp
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.recording.bag import RMSE_TOPICS, TRUE_JOINT_STATES, OpenBag, deserialize_cdr
 from ilc_ros.recording.catalog import (
@@ -37,6 +36,7 @@ from ilc_ros.recording.catalog import (
     trial_index_of,
 )
 from ilc_ros.recording.record import TrialRecord, rmse_present
+from ilc_ros.transport import topics as tp
 
 __all__ = [
     "TrialRecord",

@@ -51,7 +51,7 @@ from ilc_ros.recording.layout import (
     os_error_text,
     write_marker,
 )
-from ilc_ros.summary import atomic_write_bytes
+from ilc_ros.recording.summary import atomic_write_bytes
 
 __all__ = ["bag_status", "bag_is_complete", "recover_bag", "seal_bag", "scan", "has_footer",
            "Scan"]

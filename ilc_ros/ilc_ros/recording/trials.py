@@ -32,8 +32,8 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Protocol
 
-from ilc_ros import topics
 from ilc_ros.core.errors import IlcError
+from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import cdr_stamp_ns
 from ilc_ros.transport.protocol import (
     Abort,

@@ -69,7 +69,7 @@ from ilc_ros.recording.layout import (
     write_marker,
 )
 from ilc_ros.recording.recovery import seal_bag
-from ilc_ros.summary import atomic_write_bytes
+from ilc_ros.recording.summary import atomic_write_bytes
 
 __all__ = ["TrialBagWriter"]
 

@@ -20,7 +20,7 @@ def finalize_bags(out: Path) -> dict[str, str]:
     bag goes to ``summary.json`` as ``bags: {trial_XXXX: complete|incomplete|...}``.
     """
     from ilc_ros.recording import bag_status, recover_bag
-    from ilc_ros.summary import atomic_write_bytes
+    from ilc_ros.recording.summary import atomic_write_bytes
 
     states: dict[str, str] = {}
     for bag in sorted((out / "bags").glob("trial_*")):
@@ -45,7 +45,7 @@ def finalize_bags(out: Path) -> dict[str, str]:
 
 def set_aside_unfinished_bags(out: Path) -> None:
     """Resume: the bags of trials that will run again are renamed, not overwritten."""
-    from ilc_ros.summary import resume_point
+    from ilc_ros.recording.summary import resume_point
 
     k, _ = resume_point(out)
     for bag in sorted((out / "bags").glob("trial_*")):

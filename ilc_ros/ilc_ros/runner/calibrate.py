@@ -2,7 +2,7 @@
 
 The PD and the hold are feedback loops closed through this host, stable only while the
 state-to-command latency stays inside the budget the design check computes at the arm's
-rate (:func:`ilc_ros.core.design.latency_budget`). Before homing, a short real-time trial
+rate (:func:`ilc_ros.core.laws.design.latency_budget`). Before homing, a short real-time trial
 of the same configuration, layout and scheduling runs against a simulated arm, on a
 private ROS domain the arm cannot hear, and its latency is measured the way the plant
 measures it (publish to command). A host that cannot hold the rate with margin is refused
@@ -19,17 +19,16 @@ against 0-14 % at a 60 % cap. Holding 1.5 times the rate is the margin itself.
 
 from __future__ import annotations
 
-import copy
 import json
 import tempfile
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.core.config import validate_config
-from ilc_ros.core.design import latency_budget
+from ilc_ros.core.config import Config
 from ilc_ros.core.errors import IlcError
-from ilc_ros.core.experiment import Experiment
-from ilc_ros.realtime import cpu_share
+from ilc_ros.core.laws.design import latency_budget
+from ilc_ros.core.sim.experiment import Experiment
+from ilc_ros.host.realtime import cpu_share
 from ilc_ros.runner.options import Options
 
 __all__ = ["HostTooSlowError", "calibrate", "cpu_share", "verdict"]
@@ -61,16 +60,15 @@ class HostTooSlowError(IlcError):
         self.figures = dict(figures or {})
 
 
-def calibration_config(cfg: dict[str, Any]) -> dict[str, Any]:
+def calibration_config(cfg: Config) -> Config:
     """``cfg`` as a short real-time trial on a simulated arm like the model (no learning),
     at :data:`OVERLOAD` times ``trial.rate``."""
-    cal = copy.deepcopy(cfg)
-    cal["trial"].update(duration=float(cfg["safety"]["calibration"]), iterations=0,
-                        run_up=0.0, rate=OVERLOAD * float(cfg["trial"]["rate"]))
-    cal["plant"] = {**cal.get("plant", {}), "armature": list(cfg["robot"]["armature"]),
-                    "viscous": list(cfg["robot"]["viscous"]), "urdf": ""}
-    cal["learning"].update(monitor="none")
-    return validate_config(cal, Path(cfg.get("config_dir", ".")))
+    return cfg.replace(
+        trial={"duration": cfg.safety.calibration, "iterations": 0, "run_up": 0.0,
+               "rate": OVERLOAD * cfg.trial.rate},
+        plant={"armature": list(cfg.robot.armature), "viscous": list(cfg.robot.viscous),
+               "urdf": ""},
+        learning={"monitor": "none"})
 
 
 def hardware_demand(stats: dict[str, Any]) -> float:
@@ -89,7 +87,7 @@ def verdict(stats: dict[str, Any], bound: float, rate: float, layout: str,
     stats : dict
         The calibration trial's real-time figures at :data:`OVERLOAD` times ``rate``
         (``latency_p99_ms``, ``on_time_fraction``, ``answered_fraction``,
-        ``cpu_fraction``, ``throttled_fraction``; :class:`ilc_ros.core.timing.TickStats`).
+        ``cpu_fraction``, ``throttled_fraction``; :class:`ilc_ros.core.sim.timing.TickStats`).
     bound : float [s]
         The latency budget at ``rate``.
     rate : float [Hz]
@@ -97,7 +95,7 @@ def verdict(stats: dict[str, Any], bound: float, rate: float, layout: str,
     layout : str
         ``composed`` or ``separate``, for the advice.
     share : float
-        The CPU the graph may have [cores] (:func:`ilc_ros.realtime.cpu_share`).
+        The CPU the graph may have [cores] (:func:`ilc_ros.host.realtime.cpu_share`).
     """
     p99 = float(stats.get("latency_p99_ms", -1.0))
     on_time = float(stats.get("on_time_fraction", 0.0))
@@ -128,7 +126,7 @@ def verdict(stats: dict[str, Any], bound: float, rate: float, layout: str,
             f"{100 * answered:.1f} % answered): {advice}")
 
 
-def calibrate(cfg: dict[str, Any], opts: Options) -> dict[str, Any]:
+def calibrate(cfg: Config, opts: Options) -> dict[str, Any]:
     """Measure the host as the run will use it; returns the figures, or raises.
 
     Raises
@@ -140,9 +138,9 @@ def calibrate(cfg: dict[str, Any], opts: Options) -> dict[str, Any]:
 
     exp = Experiment(cfg)
     budget = latency_budget(cfg, exp.model, exp.ref)
-    rate = float(cfg["trial"]["rate"])
+    rate = cfg.trial.rate
     layout = str(opts.processes)
-    seconds = float(cfg["safety"]["calibration"])
+    seconds = cfg.safety.calibration
     print(f"calibration: {seconds:g} s of real time at {OVERLOAD * rate:g} Hz ({OVERLOAD:g} "
           f"times the arm's {rate:g} Hz) on a simulated arm ({layout} layout, private ROS "
           "domain) before the arm moves", flush=True)

@@ -14,15 +14,15 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from ilc_ros.core.config import load_config, validate_config
+from ilc_ros.core.config import Config
+from ilc_ros.core.config.schema import load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.recording.summary import is_paper_scenario
 from ilc_ros.runner.options import MODES, Options, default_layout, parse_args
 from ilc_ros.runner.progress import print_table2, progress_line
-from ilc_ros.summary import is_paper_scenario
 
 __all__ = ["main", "parse_args", "MODES"]
 
@@ -40,12 +40,12 @@ def main(argv: list[str] | None = None) -> int:
         cfg, opts = _settle(opts)
         out = opts.out
         assert out is not None  # _settle chose it
-        print(f"ilc_ros: {cfg['name']} | mode {opts.mode} | trials 0..{cfg['trial']['iterations']}"
-              f" of {cfg['trial']['duration']:g} s at {cfg['trial']['rate']:g} Hz | out {out}",
+        print(f"ilc_ros: {cfg.name} | mode {opts.mode} | trials 0..{cfg.trial.iterations}"
+              f" of {cfg.trial.duration:g} s at {cfg.trial.rate:g} Hz | out {out}",
               flush=True)
         _design_check(cfg)
-        if opts.mode == "hardware" and cfg["hardware"]["interface"] == "effort" \
-                and cfg["safety"]["calibration"] > 0:
+        if opts.mode == "hardware" and cfg.hardware.interface == "effort" \
+                and cfg.safety.calibration > 0:
             from ilc_ros.runner.calibrate import calibrate
 
             calibrate(cfg, opts)  # before the arm moves; IlcConfigError refuses the host
@@ -72,12 +72,12 @@ def main(argv: list[str] | None = None) -> int:
         return code
     if opts.mode != "offline":
         if opts.record and not opts.no_report:
-            from ilc_ros.report import make_report
+            from ilc_ros.report.run_report import make_report
 
             make_report(out)  # recomputes from the bags and prints Table 2 beside them
         else:
             trials = json.loads((out / "summary.json").read_text())["trials"]
-            print_table2(cfg["robot"]["joints"], trials, is_paper_scenario(cfg))
+            print_table2(list(cfg.robot.joints), trials, is_paper_scenario(cfg))
     if (cause := first_cause(out)) is not None:
         print(f"error: {cause}", file=sys.stderr, flush=True)
         return 1
@@ -107,7 +107,7 @@ def first_cause(out: Path) -> str | None:
     return first[0] if first else None
 
 
-def _design_check(cfg: dict[str, Any]) -> None:
+def _design_check(cfg: Config) -> None:
     """Print the PD loop's stability margin and the law's convergence before anything moves.
 
     Raises
@@ -115,14 +115,14 @@ def _design_check(cfg: dict[str, Any]) -> None:
     IlcConfigError
         On an unstable design (the message names the keys to change).
     """
-    from ilc_ros.core.design import design_check
-    from ilc_ros.core.experiment import Experiment
+    from ilc_ros.core.laws.design import design_check
+    from ilc_ros.core.sim.experiment import Experiment
 
     exp = Experiment(cfg)
     print("\n".join(design_check(cfg, exp.model, exp.ref).lines), flush=True)
 
 
-def _settle(opts: Options) -> tuple[dict[str, Any], Options]:
+def _settle(opts: Options) -> tuple[Config, Options]:
     """The resolved configuration, and the options with mode and run directory settled."""
     overrides = list(opts.overrides)
     if opts.seed is not None:
@@ -136,12 +136,13 @@ def _settle(opts: Options) -> tuple[dict[str, Any], Options]:
         opts = opts.with_(mode=opts.mode or "lockstep")
     if opts.processes is None:
         opts = opts.with_(processes=default_layout(str(opts.mode)))
+    # --iterations and --duration are keys like any other: checked by the schema.
     if opts.iterations is not None:
-        cfg["trial"]["iterations"] = opts.iterations
+        cfg = cfg.replace(trial={"iterations": opts.iterations})
     if opts.duration is not None:
-        cfg["trial"]["duration"] = opts.duration
+        cfg = cfg.replace(trial={"duration": opts.duration})
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = opts.out or Path("runs") / f"{cfg['name']}-{opts.mode}-{stamp}"
+    out = opts.out or Path("runs") / f"{cfg.name}-{opts.mode}-{stamp}"
     if (out / "summary.json").exists() and not opts.force and opts.resume is None:
         raise IlcConfigError("--out", str(out), "already holds a run (summary.json); "
                              "choose another directory or pass --force")
@@ -152,7 +153,7 @@ def _settle(opts: Options) -> tuple[dict[str, Any], Options]:
     return cfg, opts.with_(out=out)
 
 
-def _resumed(opts: Options) -> tuple[dict[str, Any], str]:
+def _resumed(opts: Options) -> tuple[Config, str]:
     """The configuration and mode of the run to resume."""
     run = opts.resume
     assert run is not None
@@ -169,7 +170,7 @@ def _resumed(opts: Options) -> tuple[dict[str, Any], str]:
     mode = opts.mode or doc.get("mode", "lockstep")
     if mode == "offline":
         raise IlcConfigError("--resume", str(run), "offline runs are not resumable")
-    return validate_config(cfg, Path(cfg.get("config_dir", "."))), mode
+    return validate_config(cfg), mode  # (the record holds its config_dir)
 
 
 def _remove(path: Path) -> None:
@@ -179,15 +180,15 @@ def _remove(path: Path) -> None:
         path.unlink()
 
 
-def _run_offline(cfg: dict[str, Any], out: Path, quiet: bool) -> int:
-    from ilc_ros.offline import run_offline
+def _run_offline(cfg: Config, out: Path, quiet: bool) -> int:
+    from ilc_ros.runner.offline import run_offline
 
     def progress(k: int, n: int, rmse: np.ndarray, dt: float, status: str) -> None:
         if not quiet:
             print(progress_line(k, n, rmse, dt, status), flush=True)
 
     res = run_offline(cfg, out_dir=out, progress=progress)
-    print_table2(cfg["robot"]["joints"], [{"index": i, "rmse": list(r)}
+    print_table2(list(cfg.robot.joints), [{"index": i, "rmse": list(r)}
                                           for i, r in enumerate(res.rmse)],
                  is_paper_scenario(cfg))
     return 0

@@ -7,34 +7,28 @@ from typing import Any
 
 import yaml
 
-from ilc_ros.core.config import SCHEMA
+from ilc_ros.core.config import Config
+from ilc_ros.core.config.schema import SCHEMA
+from ilc_ros.core.config.yaml_doc import config_to_yaml
 
 __all__ = ["write_params"]
 
 
-def write_params(cfg: dict[str, Any], path: Path, mode: str, out_dir: Path,
+def write_params(cfg: Config, path: Path, mode: str, out_dir: Path,
                  wait_recorder: bool, resume: bool = False) -> None:
     """Write ``cfg`` as a ``/**: ros__parameters`` file every node reads.
 
     Floats are written as floats even when integral: a parameter's YAML type must match
     its declared type (``1000`` fails against a declared ``1000.0``). Relative file
-    paths are resolved against the configuration's directory, since the nodes run
-    elsewhere.
+    paths are resolved against the configuration's directory
+    (:func:`~ilc_ros.core.config.yaml_doc.config_to_yaml`), since the nodes run elsewhere.
     """
     params: dict[str, Any] = {"mode": mode, "manager.out_dir": str(out_dir.resolve()),
                               "manager.wait_recorder": wait_recorder, "manager.resume": resume}
-    base = Path(cfg["config_dir"])
+    doc = config_to_yaml(cfg)
     for sec, keys in SCHEMA.items():
         for key, spec in keys.items():
-            value = cfg[sec][key] if sec != "seed" else cfg["seed"]["value"]
-            if spec.kind == "float":
-                value = float(value)
-            elif spec.kind in ("vec", "vec3"):
-                value = [float(x) for x in value]
-            elif sec in ("robot", "plant") and key == "urdf" and value and \
-                    not value.startswith("package://"):
-                value = str((base / value).resolve())
-            elif sec == "trajectory" and key == "file" and value:
-                value = str((base / value).resolve())
-            params[f"{sec}.{key}"] = value
+            value = doc[sec][key] if sec != "seed" else doc["seed"]
+            # (to_dict gives vectors as float lists; a float may still read as an integer)
+            params[f"{sec}.{key}"] = float(value) if spec.kind == "float" else value
     path.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}, sort_keys=False))

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from ilc_ros.summary import rmse_table_lines
+from ilc_ros.recording.summary import rmse_table_lines
 
 __all__ = ["progress_line", "TrialPrinter", "print_table2"]
 
@@ -53,6 +53,6 @@ class TrialPrinter:
 
 def print_table2(joints: list[str], trials: list[dict[str, Any]], paper: bool) -> None:
     """The run's RMSE table: beside the paper's Table 2 when the run is its scenario
-    (:func:`ilc_ros.summary.is_paper_scenario`), else trial 0 against the last."""
+    (:func:`ilc_ros.recording.summary.is_paper_scenario`), else trial 0 against the last."""
     print()
     print("\n".join(rmse_table_lines(joints, trials, paper)))

@@ -75,9 +75,9 @@ RECORDER = "bag_recorder_node"
 #: Console scripts that are not nodes: (executable, "module:function").
 TOOLS: tuple[tuple[str, str], ...] = (
     ("ilc_run_experiment", "ilc_ros.runner.cli:main"),
-    ("ilc_report", "ilc_ros.report:main"),
+    ("ilc_report", "ilc_ros.report.run_report:main"),
     ("ilc_sweep", "ilc_ros.sweep.cli:main"),
-    ("ilc_identify", "ilc_ros.identification:main"),
+    ("ilc_identify", "ilc_ros.runner.identify:main"),
 )
 
 

@@ -40,18 +40,18 @@ def main(argv: list[str] | None = None) -> int:
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
-    from ilc_ros import topics
-    from ilc_ros.core.config import validate_config
-    from ilc_ros.core.experiment import build_model
-    from ilc_ros.core.joints import JointMap
+    from ilc_ros.core.config.schema import validate_config
+    from ilc_ros.core.control.joints import JointMap
+    from ilc_ros.core.sim.experiment import build_model
     from ilc_ros.nodes._common import STATE_QOS
+    from ilc_ros.transport import topics
 
     args = sys.argv[1:] if argv is None else argv
     raw = json.loads(Path(args[0]).read_text())
     cfg = validate_config(raw, Path(raw.get("config_dir", ".")))
     model = build_model(cfg)
-    jmap = JointMap(cfg["robot"]["joints"])
-    limit = np.asarray(cfg["robot"]["effort_limit"])
+    jmap = JointMap(cfg.robot.joints)
+    limit = np.asarray(cfg.robot.effort_limit)
     state: dict[str, Any] = {"q": None, "asked": False, "done": False}
     LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,  # noqa: N806
                             reliability=ReliabilityPolicy.RELIABLE,

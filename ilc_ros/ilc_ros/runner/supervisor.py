@@ -17,10 +17,11 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
+from ilc_ros.core.config import Config
+from ilc_ros.host.realtime import NODE_RTTIME_US, MachineLimits
 from ilc_ros.live.progress import live_params, wants_live_node, with_trial_line
-from ilc_ros.realtime import NODE_RTTIME_US, MachineLimits
 from ilc_ros.runner import registry
 from ilc_ros.runner.bags import finalize_bags, set_aside_unfinished_bags, summary_finished
 from ilc_ros.runner.domain import GraphError, cleanup_shm, graph_env, private_domain
@@ -123,7 +124,7 @@ class Supervisor:
     def start_composed(self, mode: str, record: bool, ros_args: list[str],
                        live: list[str] | None = None) -> None:
         """Every node of ``mode`` in one process, which then counts as the manager."""
-        cmd = [sys.executable, "-m", "ilc_ros.composed",
+        cmd = [sys.executable, "-m", "ilc_ros.runner.composed",
                *(["--hardware"] if mode == "hardware" else []),
                *(["--trajectory"] if mode == registry.TRAJECTORY else []),
                *(["--record"] if record else []), *(["--live"] if live is not None else []),
@@ -196,10 +197,10 @@ class Supervisor:
               file=sys.stderr, flush=True)
 
 
-def _standby(cfg: dict[str, Any], out: Path, env: dict[str, str]) -> subprocess.Popen[str]:
+def _standby(cfg: Config, out: Path, env: dict[str, str]) -> subprocess.Popen[str]:
     """Hardware: :mod:`ilc_ros.runner.safe_stop`, standing by beside the graph."""
     cfg_file = out / "logs" / "safe_stop_config.json"
-    cfg_file.write_text(json.dumps(cfg))
+    cfg_file.write_text(json.dumps(cfg.to_dict()))
     proc = subprocess.Popen([sys.executable, "-m", "ilc_ros.runner.safe_stop", str(cfg_file)],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
@@ -233,7 +234,7 @@ def _recorder_available() -> bool:
     return True
 
 
-def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
+def run_graph(cfg: Config, out: Path, opts: Options) -> int:
     """Run the experiment on the node graph; returns the runner's exit code.
 
     ``opts.mode`` is one of the graph modes (the caller has settled it).
@@ -267,11 +268,11 @@ def run_graph(cfg: dict[str, Any], out: Path, opts: Options) -> int:
         sup = Supervisor(env, logs, rt_priority)
         grace = 5.0
         standby = _standby(cfg, out, env) if mode == "hardware" and \
-            cfg["hardware"]["interface"] == "effort" else None
+            cfg.hardware.interface == "effort" else None
         try:
             # hardware.interface trajectory: the trajectory node (and recorder) instead of
             # the effort graph (docs/design.md)
-            nodes = registry.node_mode(mode, cfg["hardware"]["interface"])
+            nodes = registry.node_mode(mode, cfg.hardware.interface)
             live = live_params(opts) if wants_live_node(opts) else None
             if opts.processes == "composed":
                 sup.start_composed(nodes, record, ros_args, live)

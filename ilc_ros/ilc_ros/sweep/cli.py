@@ -117,7 +117,7 @@ def _setup(args: argparse.Namespace) -> tuple[Plan, Any, ResultsStore, Any, Path
     if args.scheduler is not None:
         check_address(args.scheduler)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    out = args.out or Path("sweeps") / f"{plan.base_cfg['name']}-{args.search}-{stamp}"
+    out = args.out or Path("sweeps") / f"{plan.base_cfg.name}-{args.search}-{stamp}"
     if out.exists() and not out.is_dir():
         raise IlcConfigError("--out", str(out), "is a file, not a directory")
     out.mkdir(parents=True, exist_ok=True)
@@ -155,12 +155,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     on_disk = len(store.rows)
     todo = driver.total
-    print(f"sweep: {plan.base_cfg['name']} | {args.search} over {plan.keys or 'no key'} | "
+    print(f"sweep: {plan.base_cfg.name} | {args.search} over {plan.keys or 'no key'} | "
           f"{plan.seeds} seed(s) | trials 0..{plan.iterations} of "
-          f"{plan.base_cfg['trial']['duration']:g} s | out {out}", flush=True)
+          f"{plan.base_cfg.trial.duration:g} s | out {out}", flush=True)
     print(f"sweep: {on_disk} rows already in results.csv, {todo} rows to run", flush=True)
-    pl = plan.base_cfg["plant"]
-    random_parts = pl["sensor_noise"] or pl["velocity_noise"] or any(pl["noise_torque_std"])
+    pl = plan.base_cfg.plant
+    random_parts = pl.sensor_noise or pl.velocity_noise or any(pl.noise_torque_std)
     if plan.seeds > 1 and not random_parts and not any(
             k in ("plant.sensor_noise", "plant.velocity_noise", "plant.noise_torque_std")
             for k in plan.keys):
@@ -221,9 +221,9 @@ def _finish(args: argparse.Namespace, plan: Plan, objective: Any, store: Results
     if best is None:
         print("sweep: no point succeeded; no best.yaml", file=sys.stderr)
     else:
-        cfg = plan.resolve(best.point)
-        cfg["name"] = f"{plan.base_cfg['name']}-best"
-        cfg["description"] = f"best point of the sweep in {out.resolve()}"
+        cfg = plan.resolve(best.point).replace(
+            name=f"{plan.base_cfg.name}-best",
+            description=f"best point of the sweep in {out.resolve()}")
         note = (f"Best point of sweep {out.resolve()}: {objective.label} = {best.value:.6g} "
                 f"({args.aggregate} over seeds {best.seeds})\n"
                 + "\n".join(f"  {k} = {value_text(v)}" for k, v in best.point.items())

@@ -47,7 +47,7 @@ def _warm() -> dict[str, Any]:
     who is there."""
     import pinocchio
 
-    import ilc_ros.offline  # noqa: F401  (imported for its cost, before the first row)
+    import ilc_ros.runner.offline  # noqa: F401  (imported for its cost, before the first row)
 
     return {"worker": worker_name(), "pinocchio": pinocchio.__version__}
 

@@ -18,7 +18,8 @@ from typing import Any
 
 import yaml
 
-from ilc_ros.core.config import apply_override, load_config, validate_config
+from ilc_ros.core.config import Config
+from ilc_ros.core.config.schema import apply_override, load_config, validate_config
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.sweep.space import Param, point_overrides
 from ilc_ros.sweep.task import PointTask
@@ -50,7 +51,7 @@ class Plan:
     base: list[str]
     params: list[Param]
     seeds: int = 1
-    base_cfg: dict[str, Any] = field(init=False)
+    base_cfg: Config = field(init=False)
 
     def __post_init__(self) -> None:
         self.base_cfg = load_config(self.config, self.base)  # reports a bad file or --set
@@ -68,19 +69,19 @@ class Plan:
     @property
     def iterations(self) -> int:
         """N: every row runs trials 0..N."""
-        return int(self.base_cfg["trial"]["iterations"])
+        return int(self.base_cfg.trial.iterations)
 
     @property
     def joints(self) -> list[str]:
         """The base configuration's joints (the RMSE columns)."""
-        return list(self.base_cfg["robot"]["joints"])
+        return list(self.base_cfg.robot.joints)
 
     def seed_values(self) -> list[int]:
         """The seeds every point runs with."""
-        s0 = int(self.base_cfg["seed"]["value"])
+        s0 = int(self.base_cfg.seed)
         return [s0 + i for i in range(self.seeds)]
 
-    def resolve(self, point: dict[str, Any], seed: int | None = None) -> dict[str, Any]:
+    def resolve(self, point: dict[str, Any], seed: int | None = None) -> Config:
         """The resolved configuration of ``point`` at ``seed`` (default: the base seed).
 
         Raises
@@ -105,8 +106,8 @@ class Plan:
             self._remember(text, self.resolve(point))
         return self._ids[text]
 
-    def _remember(self, text: str, cfg: dict[str, Any]) -> None:
-        doc = {k: v for k, v in cfg.items() if k not in ("name", "description")}
+    def _remember(self, text: str, cfg: Config) -> None:
+        doc = {k: v for k, v in cfg.to_dict().items() if k not in ("name", "description")}
         blob = json.dumps(doc, sort_keys=True, default=str).encode()
         self._ids[text] = hashlib.sha1(blob).hexdigest()[:12]
 
@@ -128,7 +129,7 @@ class Plan:
 
         Each point is resolved (schema, bounds, vector lengths), and each distinct model,
         trajectory and safety setting among them is built once as an
-        :class:`~ilc_ros.core.experiment.Experiment` of a few samples (URDF, joints,
+        :class:`~ilc_ros.core.sim.experiment.Experiment` of a few samples (URDF, joints,
         trajectory inside the joint limits, payload frame).
 
         Raises
@@ -136,7 +137,7 @@ class Plan:
         IlcConfigError
             The first problem, naming its key.
         """
-        from ilc_ros.core.experiment import Experiment
+        from ilc_ros.core.sim.experiment import Experiment
 
         built: set[str] = set()
         count = 0
@@ -144,15 +145,15 @@ class Plan:
             cfg = self.resolve(point)
             self._remember(json.dumps(point, sort_keys=True), cfg)  # its id, for later
             count += 1
-            shape = json.dumps([cfg[s] for s in _STRUCTURAL]
-                               + [cfg["plant"]["payload_frame"], cfg["plant"]["payload_mass"] > 0,
-                                  cfg["trial"]["rate"]],
+            doc = cfg.to_dict()
+            shape = json.dumps([doc[s] for s in _STRUCTURAL]
+                               + [cfg.plant.payload_frame, cfg.plant.payload_mass > 0,
+                                  cfg.trial.rate],
                                sort_keys=True)
             if shape in built:
                 continue
             built.add(shape)
-            exp = Experiment(cfg, duration=min(float(cfg["trial"]["duration"]),
-                                               20.0 / float(cfg["trial"]["rate"]) + 0.02))
+            exp = Experiment(cfg, duration=min(cfg.trial.duration, 20.0 / cfg.trial.rate + 0.02))
             exp.make_plant()
         if count == 0:
             raise IlcConfigError("--param", "", "empty grid: no point to run")

@@ -4,7 +4,7 @@ A ``--param`` is ``section.key=v1,v2,...`` (values in YAML, so a vector key take
 ``controller.kp=[8,8,8,4],[4,4,4,2]``) or ``section.key=lo:hi:n`` (``n`` values from
 ``lo`` to ``hi``, ``lo:hi:n:log`` spaced geometrically). A number given to a vector key
 sets every joint. Every point becomes a list of ``section.key=value`` overrides that the
-configuration loader (:func:`ilc_ros.core.config.load_config`) parses and checks against
+configuration loader (:func:`ilc_ros.core.config.schema.load_config`) parses and checks against
 the one schema, exactly as the runner's ``--set``.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from ilc_ros.core.config import SCHEMA
+from ilc_ros.core.config.schema import SCHEMA
 from ilc_ros.core.errors import IlcConfigError
 
 __all__ = ["Param", "parse_param", "grid_points", "random_points", "point_overrides",

@@ -20,7 +20,8 @@ from typing import Any
 
 import yaml
 
-from ilc_ros.core.config_doc import config_to_yaml
+from ilc_ros.core.config import Config
+from ilc_ros.core.config.yaml_doc import config_to_yaml
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.sweep.space import value_text
 
@@ -137,7 +138,7 @@ class ResultsStore:
         return {k: json.loads(row[k]) for k in self.keys}
 
 
-def write_best(path: Path, cfg: dict[str, Any], comment: str) -> None:
+def write_best(path: Path, cfg: Config, comment: str) -> None:
     """Write ``cfg`` to ``path`` atomically (temporary file, then rename)."""
     doc = config_to_yaml(cfg)
     text = "".join(f"# {line}\n" for line in comment.splitlines())

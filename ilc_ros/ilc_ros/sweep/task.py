@@ -1,6 +1,6 @@
 """The work of one sweep row, as a Dask task: trials 0..N of one point and seed, offline.
 
-The task calls the project's offline runner (:func:`ilc_ros.offline.run_offline`) as it
+The task calls the project's offline runner (:func:`ilc_ros.runner.offline.run_offline`) as it
 is. The one thing it adds is a per-worker cache of nominal Pinocchio models keyed on the
 model's configuration (URDF file, joints, gravity): a worker parses each URDF once,
 however many points it runs. The cache is per thread, because a model carries its
@@ -21,7 +21,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.core.model import RobotModel
+from ilc_ros.core.config import Config
+from ilc_ros.core.model.robot import RobotModel
 
 __all__ = ["PointTask", "run_point", "model_key", "cached_model", "cache_stats"]
 
@@ -43,7 +44,7 @@ class PointTask:
 
     point_id: str
     seed: int
-    cfg: dict[str, Any]
+    cfg: Config
     point: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -57,19 +58,19 @@ _stats = {"builds": 0, "hits": 0}
 _stats_lock = threading.Lock()
 
 
-def model_key(cfg: dict[str, Any]) -> tuple[str, tuple[str, ...], tuple[float, ...]]:
+def model_key(cfg: Config) -> tuple[str, tuple[str, ...], tuple[float, ...]]:
     """What the nominal model depends on: the URDF (as given, and where it is looked up
     from), the joint list and gravity."""
-    r = cfg["robot"]
-    urdf = str(r["urdf"])
+    r = cfg.robot
+    urdf = str(r.urdf)
     if not urdf.startswith("package://") and not Path(urdf).is_absolute():
-        urdf = str(Path(cfg["config_dir"]) / urdf)
-    return urdf, tuple(r["joints"]), tuple(float(g) for g in r["gravity"])
+        urdf = str(Path(cfg.config_dir) / urdf)
+    return urdf, tuple(r.joints), tuple(float(g) for g in r.gravity)
 
 
-def cached_model(cfg: dict[str, Any]) -> tuple[RobotModel, bool]:
+def cached_model(cfg: Config) -> tuple[RobotModel, bool]:
     """The nominal model of ``cfg``, built on this thread's first use; (model, built now)."""
-    from ilc_ros.core.experiment import build_model
+    from ilc_ros.core.sim.experiment import build_model
 
     cache: dict[Any, RobotModel] | None = getattr(_local, "models", None)
     if cache is None:
@@ -107,7 +108,7 @@ def run_point(task: PointTask) -> dict[str, Any]:
         (True when this task parsed the URDF: once per worker thread and model).
     """
     from ilc_ros.core.errors import IlcError
-    from ilc_ros.offline import run_offline
+    from ilc_ros.runner.offline import run_offline
 
     t0 = time.perf_counter()
     out: dict[str, Any] = {"point_id": task.point_id, "seed": task.seed, "status": "ok",

@@ -1,4 +1,4 @@
-"""``trajectory_msgs/JointTrajectory`` <-> :class:`~ilc_ros.core.trajectory_plan.Points`,
+"""``trajectory_msgs/JointTrajectory`` <-> :class:`~ilc_ros.core.protocol.jtc_plan.Points`,
 and the message's YAML form (what ``ros2 topic pub TOPIC TYPE YAML`` accepts).
 
 The YAML conversion walks the message's own field list (``get_fields_and_field_types``),
@@ -17,7 +17,7 @@ from builtin_interfaces.msg import Duration, Time
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ilc_ros.core.errors import IlcValueError
-from ilc_ros.core.trajectory_plan import Points
+from ilc_ros.core.protocol.jtc_plan import Points
 
 __all__ = ["points_msg", "points_from_msg", "msg_to_fields", "fields_to_msg", "to_yaml",
            "from_yaml"]

@@ -16,8 +16,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
 from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.control.joints import JointMap
 from ilc_ros.core.errors import IlcShapeError, IlcValueError
-from ilc_ros.core.joints import JointMap
 from ilc_ros.core.trajectory import Knots, ReferenceTable
 from ilc_ros.transport.cdr import NS, RawJointState
 

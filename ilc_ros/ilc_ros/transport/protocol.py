@@ -1,6 +1,6 @@
 """Trial events on ``/ilc/trial_events``: the core's event types as ``std_msgs/String``.
 
-The types and their JSON are :mod:`ilc_ros.core.events` (re-exported here, so a node
+The types and their JSON are :mod:`ilc_ros.core.protocol.events` (re-exported here, so a node
 names ``protocol.Start``); this module only builds and reads the ROS message.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from ilc_ros.core.events import (
+from ilc_ros.core.protocol.events import (
     Abort,
     End,
     Event,

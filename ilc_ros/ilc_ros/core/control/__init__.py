@@ -1,0 +1,1 @@
+"""Feedback and its guards: PD and ID controllers, the mixer, joint limits and safety rules."""

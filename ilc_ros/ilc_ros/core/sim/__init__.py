@@ -1,0 +1,1 @@
+"""The simulated arm and its loops: plant, the offline and lockstep loop, timing, factories."""

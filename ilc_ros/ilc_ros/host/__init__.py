@@ -1,0 +1,1 @@
+"""The operating system's side: real-time scheduling, deadline sleeps and CPU quotas (no ROS)."""
