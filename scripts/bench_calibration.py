@@ -3,7 +3,7 @@
 
 Usage: ``scripts/bench_calibration.py [--caps 1,0.6,0.45,0.35] [--repeat 3] [--config C]``
 runs the calibration alone (no arm: it only needs its private simulated one) in a cgroup
-capped at each share of one core (``test/graph/cpucap.py``; root and cgroup v1 or v2),
+capped at each share of one core (``ilc_ros.testing.cpucap``; root and cgroup v1 or v2),
 ``--repeat`` times, and prints one row per run: the cap, the verdict and its figures.
 """
 
@@ -13,10 +13,9 @@ import argparse
 import json
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "test" / "graph"))
+import _bench
+from _bench import ROOT
 
 CHILD = """
 import json, sys
@@ -34,7 +33,7 @@ print("RESULT " + json.dumps({"figures": fig, "refused": why}), flush=True)
 
 
 def main() -> None:
-    from cpucap import cpu_cap
+    from ilc_ros.testing.cpucap import cpu_cap
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--caps", default="1,0.6,0.45,0.35")
@@ -43,6 +42,7 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a configuration override, as the runner takes it")
     a = ap.parse_args()
+    print(_bench.machine_line(), flush=True)
     print(f"{'cap':>5} {'verdict':>8} {'cpu':>6} {'p50':>7} {'p99':>7} {'bound':>6} "
           f"{'on time':>8} {'answered':>8} {'throttled':>9}")
     for cap in (float(c) for c in a.caps.split(",")):

@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import statistics
 import subprocess
 import sys
@@ -41,8 +40,9 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-RUNNER = ROOT / "scripts" / "run_experiment.py"
+import _bench
+from _bench import ROOT
+
 #: The bare loop's work per tick [s] in the control beside the graph: about what the
 #: composed graph's thread computes per sample here (the tick and the sample's chain).
 BARE_WORK = 4e-4
@@ -63,20 +63,12 @@ def longest(fig: dict) -> str:
 
 def run(mode: str, out: Path, config: Path, duration: float, iterations: int,
         layout: str = "composed", record: bool = False, extra: list[str] | None = None) -> dict:
-    """One runner invocation; returns its summary.json (raises on failure)."""
-    cmd = [sys.executable, str(RUNNER), "--mode", mode, "--config", str(config),
-           "--duration", str(duration), "--iterations", str(iterations), "--out", str(out),
-           "--processes", layout, "--quiet", "--no-report"]
+    """One runner invocation; returns its summary.json (exits on failure)."""
+    args = ["--mode", mode, "--config", str(config), "--duration", str(duration),
+            "--iterations", str(iterations), "--processes", layout, "--quiet", "--no-report"]
     if not record:
-        cmd.append("--no-record")
-    cmd += extra or []
-    t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT)
-    if res.returncode != 0:
-        raise SystemExit(f"{' '.join(cmd)} failed ({res.returncode}):\n{res.stderr[-3000:]}")
-    doc = json.loads((out / "summary.json").read_text())
-    doc["_wall_total"] = time.perf_counter() - t0
-    return doc
+        args.append("--no-record")
+    return _bench.run_runner([*args, *(extra or [])], out, cwd=ROOT)
 
 
 def rtf(doc: dict, duration: float) -> float:
@@ -184,15 +176,16 @@ def wakeup(periods: int = 3000, priority: int = 20) -> list[str]:
             late[k] = time.perf_counter() - due
             due += 1e-3
         us = late * 1e6
-        lines.append(f"wake-up, {sched}, {name:<31}: late p50 {np.percentile(us, 50):6.1f} "
-                     f"p99 {np.percentile(us, 99):6.1f} max {us.max():7.1f} us")
+        p50, p99 = _bench.percentiles(us)
+        lines.append(f"wake-up, {sched}, {name:<31}: late p50 {p50:6.1f} "
+                     f"p99 {p99:6.1f} max {us.max():7.1f} us")
     cost = np.empty(periods)
     for k in range(periods):
         t0 = time.perf_counter()
         ex.spin_until_future_complete(Future(), timeout_sec=0.0)
         cost[k] = time.perf_counter() - t0
-    lines.append(f"empty zero-timeout dispatch, {sched}: p50 {np.percentile(cost, 50) * 1e6:.1f} "
-                 f"p99 {np.percentile(cost, 99) * 1e6:.1f} us")
+    p50, p99 = _bench.percentiles(cost * 1e6)
+    lines.append(f"empty zero-timeout dispatch, {sched}: p50 {p50:.1f} p99 {p99:.1f} us")
     ex.shutdown()
     node.destroy_node()
     rclpy.try_shutdown()
@@ -217,30 +210,6 @@ def longest_ms(fig: dict) -> float:
     """The longest stall of a timing report [ms] (1 kHz: one skipped sample is 1 ms)."""
     stalls = fig.get("longest_stalls") or []
     return float(stalls[0][1]) if stalls else 0.0
-
-
-class Load:
-    """CPU hogs (one per core, normal priority) and fuzzers while the real-time part runs."""
-
-    def __init__(self, hogs: int, fuzz_rate: float, domain: int | None) -> None:
-        self.procs: list[subprocess.Popen] = []
-        for _ in range(hogs):
-            self.procs.append(subprocess.Popen([sys.executable, "-c", "while True: pass"]))
-        if fuzz_rate > 0 and domain is not None:
-            env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                       ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                       PYTHONPATH=str(ROOT / "ilc_ros"))
-            for topic in ("states", "commands"):
-                self.procs.append(subprocess.Popen(
-                    [sys.executable, str(ROOT / "test" / "graph" / "fuzzer.py"), "--topics",
-                     topic, "--count", "100000000", "--rate", str(fuzz_rate), "--seconds",
-                     "100000", "--report", os.devnull], env=env,
-                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-
-    def stop(self) -> None:
-        for p in self.procs:
-            p.kill()
-            p.wait()
 
 
 def main() -> int:
@@ -286,6 +255,7 @@ def main() -> int:
     d = a.duration
     tmp = Path(tempfile.mkdtemp(prefix="ilc_bench_"))
     print(f"bench_graph: {a.config.name}, {d:g} s trials, results under {tmp}", flush=True)
+    print(_bench.machine_line(), flush=True)
 
     if a.live:
         from bench_live import live_part
@@ -326,7 +296,6 @@ def main() -> int:
 def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
     """Bare loops and the graph in real time, under the same load, for each priority."""
     from ilc_ros.host.realtime import MachineLimits
-    from ilc_ros.runner.domain import private_domain
 
     d = a.duration
     limits = MachineLimits.read()
@@ -338,38 +307,35 @@ def realtime_part(a: argparse.Namespace, tmp: Path, layouts: list[str]) -> None:
     lock_doc = run("lockstep", tmp / "rt-reference", a.config, d, a.realtime_iterations)
     ref = [t["rmse"] for t in lock_doc["trials"]]
     prios = [int(x) for x in a.rt_priorities.split(",") if x.strip()]
-    with private_domain(None) as domain:
-        load = Load(a.hogs, a.fuzz, domain)
-        try:
-            bare: dict[tuple[int, str], dict] = {}
+    with _bench.private_graph() as graph, _bench.Load(a.hogs, a.fuzz, graph.env):
+        domain = graph.domain
+        bare: dict[tuple[int, str], dict] = {}
+        for prio in prios:
+            for wait, work in ([("sleep", 0.0), ("poll", 0.0), ("sleep", BARE_WORK)]
+                               if prio > 0 else [("sleep", 0.0), ("sleep", BARE_WORK)]):
+                # in a child: its scheduling must not leak into this process
+                res = subprocess.run(
+                    [sys.executable, __file__, "--baseline", "--duration", str(d),
+                     "--rt-priority", str(prio), "--wait", wait, "--work", str(work)],
+                    capture_output=True, text=True, check=True)
+                b = bare[(prio, wait if not work else "work")] = json.loads(res.stdout)
+                print(f"bare 1 kHz loop {b['sched']:<17} {b['wait']:<5} {d:g} s: "
+                      f"{timing(b)}", flush=True)
+        if "separate" in layouts:  # the separate layout's own control
             for prio in prios:
-                for wait, work in ([("sleep", 0.0), ("poll", 0.0), ("sleep", BARE_WORK)]
-                                   if prio > 0 else [("sleep", 0.0), ("sleep", BARE_WORK)]):
-                    # in a child: its scheduling must not leak into this process
-                    res = subprocess.run(
-                        [sys.executable, __file__, "--baseline", "--duration", str(d),
-                         "--rt-priority", str(prio), "--wait", wait, "--work", str(work)],
-                        capture_output=True, text=True, check=True)
-                    b = bare[(prio, wait if not work else "work")] = json.loads(res.stdout)
-                    print(f"bare 1 kHz loop {b['sched']:<17} {b['wait']:<5} {d:g} s: "
-                          f"{timing(b)}", flush=True)
-            if "separate" in layouts:  # the separate layout's own control
-                for prio in prios:
-                    res = subprocess.run(
-                        [sys.executable, str(ROOT / "scripts" / "bench_hops.py"), "--duration",
-                         str(d), "--rt-priority", str(prio)], capture_output=True, text=True,
-                        check=True, env={**os.environ, "ROS_DOMAIN_ID": str(domain)})
-                    h = json.loads(res.stdout.strip().splitlines()[-1])
-                    print(f"bare 3-process chain (plant -> pd -> mixer -> plant, no work) "
-                          f"rt-priority {prio:<2} {d:g} s: on time {100 * h['on_time']:6.2f} %  "
-                          f"latency p50 {h['latency_p50_ms']:.3f} p99 {h['latency_p99_ms']:.3f}"
-                          " ms", flush=True)
-            for prio in prios:
-                for layout in layouts:
-                    realtime_layout(a, tmp, layout, prio, domain, ref,
-                                    bare[(prio, "sleep")])
-        finally:
-            load.stop()
+                res = subprocess.run(
+                    [sys.executable, str(ROOT / "scripts" / "bench_hops.py"), "--duration",
+                     str(d), "--rt-priority", str(prio)], capture_output=True, text=True,
+                    check=True, env=graph.env)
+                h = json.loads(res.stdout.strip().splitlines()[-1])
+                print(f"bare 3-process chain (plant -> pd -> mixer -> plant, no work) "
+                      f"rt-priority {prio:<2} {d:g} s: on time {100 * h['on_time']:6.2f} %  "
+                      f"latency p50 {h['latency_p50_ms']:.3f} p99 {h['latency_p99_ms']:.3f}"
+                      " ms", flush=True)
+        for prio in prios:
+            for layout in layouts:
+                realtime_layout(a, tmp, layout, prio, domain, ref,
+                                bare[(prio, "sleep")])
 
 
 def realtime_layout(a: argparse.Namespace, tmp: Path, layout: str, prio: int, domain: int,

@@ -17,12 +17,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 
+import _bench
 import numpy as np
 
 PERIOD = 1e-3
@@ -119,9 +119,9 @@ def plant(first: str, last: str, priority: int, duration: float) -> dict[str, fl
     node.destroy_node()
     rclpy.try_shutdown()
     lat = (back - sent)[~np.isnan(back) & ~np.isnan(sent)] * 1e3
+    p50, p99 = _bench.percentiles(lat, empty=-1.0)
     return {"on_time": on_time / max(checked, 1),
-            "latency_p50_ms": float(np.percentile(lat, 50)) if lat.size else -1.0,
-            "latency_p99_ms": float(np.percentile(lat, 99)) if lat.size else -1.0,
+            "latency_p50_ms": p50, "latency_p99_ms": p99,
             "answered": float(lat.size / max(np.count_nonzero(~np.isnan(sent)), 1))}
 
 
@@ -138,11 +138,9 @@ def main() -> int:
     if a.duration <= 0 or a.hops < 1:
         ap.error("--duration must be > 0 and --hops >= 1")
     names = ["/hops/plant"] + [f"/hops/relay{k}" for k in range(a.hops)]
-    env = dict(os.environ)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     relays = [subprocess.Popen(
         [sys.executable, __file__, "--rt-priority", str(a.rt_priority), "--role", names[k],
-         names[k + 1], str(a.duration + 20.0)], env=env) for k in range(a.hops)]
+         names[k + 1], str(a.duration + 20.0)], env=_bench.ros_env()) for k in range(a.hops)]
     try:
         fig = plant(names[0], names[-1], a.rt_priority, a.duration)
     finally:

@@ -30,34 +30,18 @@ import cProfile
 import io
 import pstats
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
+import _bench
 import numpy as np
 import pinocchio as pin
+from _bench import ROOT, Clocks
 from ilc_ros.core.config.schema import load_config
 from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.runner.offline import run_offline
 
-REPO = Path(__file__).resolve().parents[1]
 PAPER_STEPS = 11 * 20 * 1000  # trials 0..10, 20 s at 1 kHz
-
-
-class Clocks:
-    """Wall and CPU time of one stretch of code, read together.
-
-    The CPU time (this thread's) leaves out the time the scheduler gave other processes,
-    so on a shared machine its ratios are the steadier figure; on an idle one both agree.
-    """
-
-    def __enter__(self) -> Clocks:
-        self.wall, self.cpu = time.perf_counter(), time.thread_time()
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.wall = time.perf_counter() - self.wall
-        self.cpu = time.thread_time() - self.cpu
 
 
 def bench_offline_loop(exp: Experiment, trials: int) -> tuple[float, float]:
@@ -109,10 +93,10 @@ def bench_points(cfg: dict, iterations: int, duration: float, points: int) -> fl
     from ilc_ros.core.sim.experiment import build_model
 
     model = build_model(cfg)
-    t0 = time.perf_counter()
-    for _ in range(points):
-        run_offline(cfg, iterations, duration, model=model)
-    return points / (time.perf_counter() - t0)
+    with Clocks() as c:
+        for _ in range(points):
+            run_offline(cfg, iterations, duration, model=model)
+    return points / c.wall
 
 
 def bench_ensemble(exp: Experiment, batch: int, rounds: int = 3) -> list[str]:
@@ -126,16 +110,16 @@ def bench_ensemble(exp: Experiment, batch: int, rounds: int = 3) -> list[str]:
     n = 100 * batch
     lines = []
     for r in range(rounds):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            pin.aba(model, data, q, v, tau)
-        single = (time.perf_counter() - t0) / n
+        with Clocks() as c:
+            for _ in range(n):
+                pin.aba(model, data, q, v, tau)
+        single = c.wall / n
         per = []
         for threads in (1, 2):
-            t0 = time.perf_counter()
-            for _ in range(n // batch):
-                pin.abaInParallel(threads, pool, *big, acc)
-            per.append((time.perf_counter() - t0) / n)
+            with Clocks() as c:
+                for _ in range(n // batch):
+                    pin.abaInParallel(threads, pool, *big, acc)
+            per.append(c.wall / n)
         lines.append(f"round {r + 1}: single aba {single * 1e6:.2f} us/state; abaInParallel "
                      f"of {batch}: 1 thread {per[0] * 1e6:.2f} us ({single / per[0]:.2f} x), "
                      f"2 threads {per[1] * 1e6:.2f} us ({single / per[1]:.2f} x)")
@@ -149,17 +133,16 @@ def bench_model_update(duration: float) -> tuple[float, float, float]:
     per trial length, at start-up), an update, and one trial of ``run_trial`` as the
     control [s].
     """
-    cfg = load_config(REPO / "config" / "model.yaml", [f"trial.duration={duration}"])
+    cfg = load_config(ROOT / "config" / "model.yaml", [f"trial.duration={duration}"])
     exp = Experiment(cfg)
     plant, pd = exp.make_plant(), exp.make_pd()
-    t = time.perf_counter()
-    law = exp.make_law()
-    prep = time.perf_counter() - t
-    t0 = time.perf_counter()
-    data = exp.run_trial(exp.zero_memory(), 0, plant, pd)
-    t1 = time.perf_counter()
-    law.update(data.tau_ilc, data.tau_fb)
-    return prep, time.perf_counter() - t1, t1 - t0
+    with Clocks() as prep:
+        law = exp.make_law()
+    with Clocks() as trial:
+        data = exp.run_trial(exp.zero_memory(), 0, plant, pd)
+    with Clocks() as update:
+        law.update(data.tau_ilc, data.tau_fb)
+    return prep.wall, update.wall, trial.wall
 
 
 def profile_trial(exp: Experiment, top: int) -> str:
@@ -175,7 +158,7 @@ def profile_trial(exp: Experiment, top: int) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", type=Path, default=REPO / "config" / "paper.yaml")
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "paper.yaml")
     ap.add_argument("--trials", type=int, default=3,
                     help="trials timed, each beside its floors (default 3)")
     ap.add_argument("--duration", type=float, default=20.0, help="trial length [s]")
@@ -194,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = load_config(args.config)
     exp = Experiment(cfg, args.duration)
     substeps = cfg.plant.substeps
+    print(_bench.machine_line())
     print(f"config {args.config} | {cfg.plant.integrator} with {substeps} substeps | "
           f"{exp.n_samples} steps per trial at {exp.rate:g} Hz | python {sys.version.split()[0]}"
           f" | pinocchio {pin.__version__}")
@@ -235,11 +219,10 @@ def main(argv: list[str] | None = None) -> int:
           f"(ratio update / trial {update / trial:.3f})")
 
     if args.full:
-        t0 = time.perf_counter()
-        res = run_offline(cfg)
-        wall = time.perf_counter() - t0
+        with Clocks() as c:
+            res = run_offline(cfg)
         print(f"measured run_offline, trials 0..{len(res.rmse) - 1} of "
-              f"{cfg.trial.duration:g} s: {wall:8.1f} s wall")
+              f"{cfg.trial.duration:g} s: {c.wall:8.1f} s wall")
         print("  trial 10 rmse [rad]: " + " ".join(f"{x:.6f}" for x in res.rmse[-1]))
 
     if args.ensemble:

@@ -4,31 +4,26 @@
 Usage: ``scripts/bench_proc_cpu.py [SECONDS] [--match TEXT]`` prints, for every process
 whose command line contains TEXT (default ``python``), the cores it used on average over
 SECONDS (default 15): utime + stime from ``/proc/PID/stat`` at both ends. Start it while a
-run is in its trials, e.g. a hardware run against ``test/graph/standin_hardware.py``.
+run is in its trials, e.g. a hardware run against ``ilc_ros.testing.standin_hardware``.
 """
 
 from __future__ import annotations
 
 import argparse
-import os
 import time
 
+from ilc_ros.testing.cpucap import cpu_seconds, processes_mentioning
 
-def snapshot(match: str) -> dict[int, tuple[str, int]]:
-    """``{pid: (command line, utime + stime [clock ticks])}`` of the matching processes."""
-    out: dict[int, tuple[str, int]] = {}
-    for name in os.listdir("/proc"):
-        if not name.isdigit():
-            continue
+
+def snapshot(match: str) -> dict[int, tuple[str, float]]:
+    """``{pid: (command line, utime + stime [s])}`` of the matching processes (this one
+    aside)."""
+    out: dict[int, tuple[str, float]] = {}
+    for pid, cmd in processes_mentioning(match):
         try:
-            with open(f"/proc/{name}/cmdline", "rb") as f:
-                cmd = f.read().replace(b"\0", b" ").decode(errors="replace").strip()
-            with open(f"/proc/{name}/stat") as f:
-                fields = f.read().rsplit(")", 1)[1].split()
-        except OSError:
+            out[pid] = (cmd.strip(), cpu_seconds(pid))
+        except (OSError, IndexError, ValueError):
             continue  # gone meanwhile
-        if match in cmd:
-            out[int(name)] = (cmd, int(fields[11]) + int(fields[12]))
     return out
 
 
@@ -42,8 +37,7 @@ def main() -> None:
     before, t0 = snapshot(a.match), time.monotonic()
     time.sleep(a.seconds)
     after, dt = snapshot(a.match), time.monotonic() - t0
-    hz = os.sysconf("SC_CLK_TCK")
-    rows = sorted(((after[p][1] - before[p][1]) / hz / dt, after[p][0])
+    rows = sorted(((after[p][1] - before[p][1]) / dt, after[p][0])
                   for p in after if p in before)
     print(f"cores used over {dt:.1f} s (utime + stime), busiest first:")
     for cores, cmd in reversed(rows):

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """Hardware mode against the stand-in arms: the worst joint's RMSE per trial, and the cut.
 
-Each run starts ``test/graph/standin_hardware.py --variant V`` (a wall-clock arm with its
-own masses, friction, payload, gearbox armature and quantised sensors, at its own start
-pose, no reset service) and the runner in hardware mode beside it, composed, in a private
+Each run starts ``python -m ilc_ros.testing.standin_hardware --variant V`` (a wall-clock
+arm with its own masses, friction, payload, gearbox armature and quantised sensors, at its
+own start pose, no reset service) and the runner in hardware mode beside it, composed, in a private
 ROS domain, then prints the arm's figures: worst joint's RMSE per trial [mrad] (``r``:
 rolled back by the monitor, ``a``: aborted), the cut from trial 0 to the last, and how
 many trials were announced again. With ``--identify`` trial 0 is run alone first, the
@@ -24,42 +24,33 @@ import os
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-STANDIN = ROOT / "test" / "graph" / "standin_hardware.py"
+import _bench
+from _bench import ROOT
+
+STANDIN = [sys.executable, "-m", "ilc_ros.testing.standin_hardware"]
 MARK = {"rolled_back": "r", "aborted": "a"}
 
 
 def run(variant: str, a: argparse.Namespace, out: Path, config: str,
         iterations: int) -> dict[str, object]:
     """One run of ``config`` against the stand-in ``variant``; its figures."""
-    from ilc_ros.runner.domain import cleanup_shm, private_domain
-
-    started = time.time()
-    with private_domain(None) as domain:
-        env = dict(os.environ, ROS_DOMAIN_ID=str(domain),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
-                   PYTHONPATH=str(ROOT / "ilc_ros"))
-        arm = subprocess.Popen([sys.executable, str(STANDIN), "--rate", str(a.arm_rate),
-                                "--seconds", "3600", "--variant", variant], env=env,
+    with _bench.private_graph() as graph:
+        arm = subprocess.Popen([*STANDIN, "--rate", str(a.arm_rate), "--seconds", "3600",
+                                "--variant", variant], env=graph.env,
                                stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
         sets = [x for kv in a.set for x in ("--set", kv)]
         try:
-            res = subprocess.run(
-                [sys.executable, str(ROOT / "scripts" / "run_experiment.py"), "--mode",
-                 "hardware", "--config", config, "--processes", "composed", "--domain-id",
-                 str(domain), "--iterations", str(iterations), "--out", str(out),
-                 "--no-report", *sets], env=env, capture_output=True, text=True)
+            doc = _bench.run_runner(
+                ["--mode", "hardware", "--config", config, "--processes", "composed",
+                 "--domain-id", str(graph.domain), "--iterations", str(iterations),
+                 "--no-report", *sets], out, env=graph.env,
+                what=f"bench_standin: the {variant} run")
         finally:
             arm.terminate()
             arm.wait(timeout=30)
-    cleanup_shm(started)
-    if res.returncode != 0:
-        sys.exit(f"bench_standin: the {variant} run failed (exit {res.returncode}):\n"
-                 f"{res.stderr[-2000:]}")
-    trials = json.loads((out / "summary.json").read_text())["trials"]
+    trials = doc["trials"]
     worst = [1e3 * max(t["rmse"]) for t in trials]
     log = (out / "logs" / "composed.log").read_text()
     return {"variant": variant, "worst_mrad": [round(w, 3) for w in worst],
@@ -82,6 +73,7 @@ def main() -> None:
     if a.iterations < 1 or not a.arm_rate > 0:
         ap.error("--iterations must be >= 1 and --arm-rate > 0")
     base = a.out or Path(tempfile.mkdtemp(prefix="bench_standin_"))
+    print(_bench.machine_line(), flush=True)
     for variant in a.variant:
         config = a.config
         if a.identify:

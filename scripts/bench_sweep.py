@@ -28,10 +28,11 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+import _bench
+from _bench import ROOT, Clocks
+
 RATE = re.compile(r"sweep: (\d+) rows in ([\d.]+) s: ([\d.]+) rows/s, ([\d.]+) points/s")
 
 
@@ -55,20 +56,19 @@ def parallel_factor() -> float:
 def one_run(workers: int, grid: list[str], iterations: int, duration: float,
             config: Path, out: Path) -> tuple[float, float, float]:
     """(points/s, compute seconds, wall seconds of the whole command) of one sweep."""
-    cmd = [sys.executable, str(REPO / "scripts" / "sweep.py"), "--config", str(config),
+    cmd = [sys.executable, str(ROOT / "scripts" / "sweep.py"), "--config", str(config),
            "--iterations", str(iterations), "--duration", str(duration), "--workers",
            str(workers), "--out", str(out), "--no-plots", "--quiet"]
     for p in grid:
         cmd += ["--param", p]
-    t0 = time.perf_counter()
-    res = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=1800)
-    wall = time.perf_counter() - t0
+    with Clocks() as c:
+        res = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=1800)
     if res.returncode != 0:
         raise SystemExit(f"sweep failed ({res.returncode}): {res.stderr.strip()}")
     m = RATE.search(res.stdout)
     if m is None:
         raise SystemExit(f"no rate line in the sweep's output:\n{res.stdout}")
-    return float(m.group(4)), float(m.group(2)), wall
+    return float(m.group(4)), float(m.group(2)), c.wall
 
 
 def paired(pairs: int, grid: list[str], iterations: int, duration: float,
@@ -88,12 +88,12 @@ def paired(pairs: int, grid: list[str], iterations: int, duration: float,
         for i in range(pairs):
             secs = []
             for mode, allowed in (("one", workers[:1]), ("two", workers)):
-                t0 = time.perf_counter()
-                futs = [client.submit(run_point, t, key=f"{t.key}-{i}-{mode}", pure=False,
-                                      workers=allowed, allow_other_workers=False)
-                        for t in tasks]
-                client.gather(futs)
-                secs.append(time.perf_counter() - t0)
+                with Clocks() as c:
+                    futs = [client.submit(run_point, t, key=f"{t.key}-{i}-{mode}",
+                                          pure=False, workers=allowed,
+                                          allow_other_workers=False) for t in tasks]
+                    client.gather(futs)
+                secs.append(c.wall)
             out.append(secs[0] / secs[1])
             print(f"pair {i + 1}: one worker {len(tasks) / secs[0]:.2f} points/s, two "
                   f"{len(tasks) / secs[1]:.2f} points/s: {secs[0] / secs[1]:.2f} x", flush=True)
@@ -102,7 +102,7 @@ def paired(pairs: int, grid: list[str], iterations: int, duration: float,
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--config", type=Path, default=REPO / "config" / "paper.yaml")
+    ap.add_argument("--config", type=Path, default=ROOT / "config" / "paper.yaml")
     ap.add_argument("--param", action="append", default=None,
                     help="grid keys (default controller.kp=4,6,8,10 learning.gamma=0.2,0.4)")
     ap.add_argument("--iterations", type=int, default=3)
@@ -113,6 +113,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="also N back-to-back pairs on one two-worker cluster")
     args = ap.parse_args(argv)
     grid = args.param or ["controller.kp=4,6,8,10", "learning.gamma=0.2,0.4"]
+    print(_bench.machine_line(), flush=True)
     print(f"grid {' '.join(grid)} | trials 0..{args.iterations} of {args.duration:g} s | "
           f"{os.cpu_count()} cores | python {sys.version.split()[0]}")
     rates: dict[int, list[float]] = {w: [] for w in args.workers}

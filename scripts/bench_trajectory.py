@@ -4,8 +4,8 @@
     scripts/bench_trajectory.py [--duration S] [--iterations N] [--set SECTION.KEY=VALUE]
 
 Runs config/hardware_trajectory.yaml's trials against the stand-in JTC arms of
-test/graph/standin_jtc.py through the core's sequencer (test/graph/jtc_offline.py, no
-ROS), and prints each trial's RMSE and the worst joint's ratio of trial 0 to the best
+``ilc_ros.testing.standin_jtc`` through the core's sequencer (``ilc_ros.testing.jtc_offline``,
+no ROS), and prints each trial's RMSE and the worst joint's ratio of trial 0 to the best
 later trial, beside the encoder's floor (1.534 mrad / sqrt(12)).
 """
 
@@ -13,11 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "test" / "graph"))
+import _bench
+from _bench import ROOT, Clocks
 
 VARIANTS = {
     "A (defaults)": {},
@@ -37,17 +35,18 @@ def main() -> int:
     a = ap.parse_args()
     import numpy as np
     from ilc_ros.core.config.schema import load_config
-    from jtc_offline import run_offline
-    from standin_jtc import Variant
+    from ilc_ros.testing.jtc_offline import run_offline
+    from ilc_ros.testing.standin_jtc import Variant
 
     cfg = load_config(ROOT / "config" / "hardware_trajectory.yaml", a.sets).replace(
         trial={"duration": a.duration, "iterations": a.iterations})
+    print(_bench.machine_line())
     print(f"encoder floor {1.5339808 / np.sqrt(12):.3f} mrad per joint")
     for name, kw in VARIANTS.items():
-        t0 = time.perf_counter()
-        res, arm, _ = run_offline(cfg, Variant(**kw))
+        with Clocks() as c:
+            res, arm, _ = run_offline(cfg, Variant(**kw))
         worst = np.array([r.rmse.max() for r in res])
-        print(f"{name}: {time.perf_counter() - t0:.1f} s, {len(arm.rejected)} rejected")
+        print(f"{name}: {c.wall:.1f} s, {len(arm.rejected)} rejected")
         for r in res:
             print(f"  trial {r.index}: {np.round(r.rmse * 1e3, 2)} mrad  {r.status}")
         print(f"  worst joint {worst[0] * 1e3:.2f} -> {worst[1:].min() * 1e3:.2f} mrad: "

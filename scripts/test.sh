@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Lint, type-check and test with .venv. Creates .venv first (scripts/setup.sh) when it is
 # missing, so on a fresh clone this is the one command.
-#   scripts/test.sh             everything (ruff, mypy on core, the whole pytest suite)
+#   scripts/test.sh             everything (ruff, mypy: the package, strict on the core; pytest)
 #   scripts/test.sh --fast      the fast tier: pytest -m "not slow" (a few minutes)
 #   scripts/test.sh ARGS        other arguments go to pytest, e.g. -k offline -x
 set -euo pipefail
@@ -23,7 +23,8 @@ rm -rf ilc_ros/build
   2> >(grep -v "is ignored" >&2)
 echo "== ruff"
 .venv/bin/ruff check .
-echo "== mypy (core)"
-.venv/bin/mypy ilc_ros/ilc_ros/core
+echo "== mypy (the package; strict on the core)"
+.venv/bin/mypy ilc_ros/ilc_ros
+.venv/bin/mypy --strict ilc_ros/ilc_ros/core
 echo "== pytest"
 exec "$py" -m pytest -ra ${args[@]+"${args[@]}"}

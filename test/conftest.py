@@ -7,7 +7,6 @@ no process it started is left and removes the Fast DDS files in /dev/shm it leak
 
 from __future__ import annotations
 
-import functools
 import os
 import signal
 import subprocess
@@ -17,6 +16,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from ilc_ros.testing.cpucap import processes_mentioning
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -30,20 +30,11 @@ RUNNER = ROOT / "scripts" / "run_experiment.py"
 WALLCLOCK_MIN_STEPS = 10_000.0
 
 
-@functools.cache
 def offline_steps_per_second() -> float:
     """The control: CPU-time rate of the offline core's paper trial (1 s at 1 kHz) here."""
-    from ilc_ros.core.config.schema import load_config
-    from ilc_ros.core.sim.experiment import Experiment
+    from ilc_ros.testing.machine import offline_steps_per_second as rate
 
-    exp = Experiment(load_config(ROOT / "config" / "paper.yaml"), duration=1.0)
-    rates = []
-    for _ in range(3):
-        plant, pd, env = exp.make_plant(), exp.make_pd(), exp.make_envelope()
-        t0 = time.process_time()
-        exp.run_trial(exp.zero_memory(), 0, plant, pd, env)
-        rates.append(exp.n_samples / (time.process_time() - t0))
-    return max(rates)
+    return rate(ROOT / "config" / "paper.yaml")
 
 
 def fast_machine() -> bool:
@@ -54,21 +45,6 @@ def fast_machine() -> bool:
     print(f"machine: offline core {rate:,.0f} steps/s; wall-clock floors "
           f"{'asserted' if fast else 'left out'} (they need {WALLCLOCK_MIN_STEPS:,.0f})")
     return fast
-
-
-def processes_mentioning(text: str) -> list[tuple[int, str]]:
-    """Live processes whose command line contains ``text``."""
-    found = []
-    for proc in Path("/proc").iterdir():
-        if not proc.name.isdigit() or int(proc.name) == os.getpid():
-            continue
-        try:
-            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:
-            found.append((int(proc.name), cmd))
-    return found
 
 
 @pytest.fixture

@@ -361,7 +361,8 @@ def test_a_configuration_round_trips_through_its_record() -> None:
 
 def test_derived_values_are_properties() -> None:
     cfg = load_config(PAPER, ["trial.rate=500.0", "trial.duration=2.0", "trial.run_up=0.5"])
-    assert cfg.period == 1 / 500.0 and cfg.n_joints == 4
+    assert cfg.period_ns == 2_000_000 and cfg.period == pytest.approx(1 / 500.0)
+    assert cfg.knot_ns == 10_000_000 and cfg.n_joints == 4
     assert (cfg.n_samples, cfg.scored_from) == (1250, 250)
     assert cfg.samples(1.0) == (750, 250)
 

@@ -137,7 +137,7 @@ def test_run_trial_is_deterministic(paper_config: PaperConfig, overrides: tuple[
 def test_trial_data_is_consistent(paper_config: PaperConfig) -> None:
     exp = Experiment(paper_config(), 0.5)
     data = run(exp)
-    np.testing.assert_array_equal(data.q[0], exp.ref.q[0])  # A2: starts on the reference
+    np.testing.assert_array_equal(data.q[0], exp.ref.q[0])  # the reset: it starts on the reference
     np.testing.assert_array_equal(
         data.tau_cmd, np.clip(data.tau_ilc + data.tau_id + data.tau_fb, -4.1, 4.1))
     np.testing.assert_allclose(data.rmse, np.sqrt(np.mean((exp.ref.q - data.q) ** 2, axis=0)))

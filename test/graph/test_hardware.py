@@ -1,6 +1,6 @@
 """System tier: hardware mode against a stand-in arm that is not sim_plant_node.
 
-The stand-in (standin_hardware.py) has its own friction, payload, link masses and
+The stand-in (ilc_ros.testing.standin_hardware) has its own friction, payload, link masses and
 gearbox inertia, publishes /joint_states at 200 Hz on the wall clock with joints in its
 own order, and offers no reset service: the manager must home it before every trial.
 ``--variant unseen`` is an arm the configuration was never tuned on.
@@ -20,7 +20,7 @@ from test_hardware_faults import arm_priority
 
 pytestmark = pytest.mark.graph
 
-STANDIN = Path(__file__).with_name("standin_hardware.py")
+STANDIN = [sys.executable, "-m", "ilc_ros.testing.standin_hardware"]
 
 
 def _run(tmp_path: Path, ros_graph: dict[str, str], variant: str, iterations: int,
@@ -33,12 +33,11 @@ def _run(tmp_path: Path, ros_graph: dict[str, str], variant: str, iterations: in
     than 3 rad/s. On a fast machine the run must succeed; on a slow one it may also stop
     (exit 1, the cause last) when the arm was braked or the host refused, never silently.
     """
-    env = dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))
     rec = tmp_path / "arm.json"
-    arm = subprocess.Popen([*arm_priority(), sys.executable, str(STANDIN), "--rate", "200",
+    arm = subprocess.Popen([*arm_priority(), *STANDIN, "--rate", "200",
                             "--seconds", "900",
                             "--variant", variant, "--hard-stops", "--record", str(rec),
-                            "--tag", str(tmp_path)], env=env,
+                            "--tag", str(tmp_path)], env=ros_graph,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     out = tmp_path / "run"
     try:

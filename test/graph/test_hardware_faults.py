@@ -1,9 +1,10 @@
 """System tier: hardware mode's fault matrix, judged by what the arm went through.
 
-The arm is ``standin_hardware.py`` with hard stops, a ros2_control read-update-write cycle
-(an answer to state k acts from cycle k+1 on) and its own record (strikes on its stops,
-peak speed, the last command it holds). The graph runs composed, as hardware mode does by
-default. Each fault checks the arm's safety on any machine; none asserts a learning floor.
+The arm is ``ilc_ros.testing.standin_hardware`` with hard stops, a ros2_control
+read-update-write cycle (an answer to state k acts from cycle k+1 on) and its own record
+(strikes on its stops, peak speed, the last command it holds). The graph runs composed,
+as hardware mode does by default. Each fault checks the arm's safety on any machine; none
+asserts a learning floor.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from conftest import PYTHON, ROOT, RUNNER, processes_mentioning
 
 pytestmark = pytest.mark.graph
 
-STANDIN = Path(__file__).with_name("standin_hardware.py")
+STANDIN = [sys.executable, "-m", "ilc_ros.testing.standin_hardware"]
 HARDWARE = str(ROOT / "config" / "hardware.yaml")
 STRIKE = 0.2  # rad/s: reaching a stop faster than this is a strike (issue 20)
 PEAK = 3.0  # rad/s: the arm never moves faster than this
@@ -45,11 +46,11 @@ def _arm(tmp_path: Path, ros_graph: dict[str, str], *args: str) -> Iterator[Path
     """The stand-in arm for the test; yields the path of its record (read after)."""
     rec = tmp_path / "arm.json"
     proc = subprocess.Popen(
-        [*arm_priority(), sys.executable, str(STANDIN), "--rate", "200", "--seconds", "600",
+        [*arm_priority(), *STANDIN, "--rate", "200", "--seconds", "600",
          "--cycle", "ruw", "--hard-stops", "--record", str(rec), "--tag", str(tmp_path),
          "--trace", str(tmp_path / "arm_trace.npy"),
          *args],
-        env=dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros")), stdout=subprocess.DEVNULL,
+        env=ros_graph, stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL)
     try:
         yield rec
@@ -212,7 +213,7 @@ def test_a_mixer_killed_mid_homing_is_replaced_by_the_runners_final_command(
 
 def test_the_calibration_refuses_a_host_capped_at_35_percent(tmp_path: Path,
                                                              ros_graph: dict[str, str]) -> None:
-    from cpucap import CpuCapUnavailableError, cpu_cap
+    from ilc_ros.testing.cpucap import CpuCapUnavailableError, cpu_cap
 
     out = tmp_path / "run"
     try:
@@ -236,7 +237,7 @@ def test_a_graph_capped_at_60_percent_keeps_the_arm_safe(tmp_path: Path,
                                                           ros_graph: dict[str, str]) -> None:
     """The calibration may accept this host (the graph needs about a third of a core): then
     the run either learns, or stops with the cause, and the arm is never endangered."""
-    from cpucap import cpu_cap
+    from ilc_ros.testing.cpucap import cpu_cap
 
     out = tmp_path / "run"
     with cpu_cap(0.6) as cg, _arm(tmp_path, ros_graph, "--variant", "heavy") as rec:

@@ -1,8 +1,8 @@
 """The trajectory-trial protocol against the stand-in JTC arm in simulated time (no ROS).
 
 The core's sequencer and the stand-in exchange trajectories and samples directly
-(jtc_offline.py): learning, the JTC's acceptance of every trajectory, the watchdog and
-the envelope, deterministically and in seconds.
+(``ilc_ros.testing.jtc_offline``): learning, the JTC's acceptance of every trajectory, the
+watchdog and the envelope, deterministically and in seconds.
 """
 
 from __future__ import annotations
@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from conftest import ROOT
 from ilc_ros.core.config.schema import Config, load_config
-from jtc_offline import run_offline
-from standin_jtc import Variant
+from ilc_ros.testing.jtc_offline import run_offline
+from ilc_ros.testing.standin_jtc import Variant
 
 
 def config(duration: float = 6.0, iterations: int = 3, **sets: object) -> Config:

@@ -20,7 +20,7 @@ from conftest import ROOT, fast_machine, run_and_kill, run_runner
 pytestmark = pytest.mark.graph
 
 PAPER = str(ROOT / "config" / "paper.yaml")
-FUZZER = Path(__file__).with_name("fuzzer.py")
+FUZZER = [sys.executable, "-m", "ilc_ros.testing.fuzzer"]
 SOURCE = {"id_controller_node": "/ilc/effort/inverse_dynamics",
           "pd_controller_node": "/ilc/effort/feedback",
           "ilc_controller_node": "/ilc/effort/learning"}
@@ -117,13 +117,12 @@ def test_fuzzed_topics_change_nothing(tmp_path: Path, ros_graph: dict[str, str])
     input. The composed real-time graph under fuzz is measured by ``bench_graph.py
     --fuzz`` (docs/benchmarks.md).
     """
-    env = dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))
     rates = {"states": ("6000", "600"), "commands": ("9000", "900")}
     fuzzers = {topic: subprocess.Popen(
-        [sys.executable, str(FUZZER), "--topics", topic, "--count", count, "--rate", rate,
+        [*FUZZER, "--topics", topic, "--count", count, "--rate", rate,
          "--seconds", "120", "--report", str(tmp_path / f"fuzz_{topic}.json"),
          "--tag", str(tmp_path)],
-        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        env=ros_graph, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         for topic, (count, rate) in rates.items()}
     out = tmp_path / "run"
     args = ["--config", PAPER, "--iterations", "0", "--duration", "30", "--no-record"]

@@ -1,8 +1,9 @@
 """The stand-in arm's own account, and the CPU cap: the tools that judge hardware mode.
 
-standin_hardware.py's ``--hard-stops``, ``--limp``, ``--cycle ruw`` and ``--record`` let a
-test judge a controller by what the arm went through (strikes, peak speed, the command
-it was left holding); cpucap.py caps a process tree's CPU. Here: a limp arm falls onto
+``ilc_ros.testing.standin_hardware``'s ``--hard-stops``, ``--limp``, ``--cycle ruw`` and
+``--record`` let a test judge a controller by what the arm went through (strikes, peak
+speed, the command it was left holding); ``ilc_ros.testing.cpucap`` caps a process tree's
+CPU. Here: a limp arm falls onto
 a stop without a strike; a large constant effort strikes one and the record says so;
 the read-update-write cycle adds one period of delay, in process; nothing passes a stop;
 a busy loop in a 30 % cgroup gets about 30 % of a core.
@@ -19,20 +20,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import ROOT
-from cpucap import CpuCapUnavailableError, cpu_cap, cpu_seconds, freeze
-from standin_hardware import (
-    JOINTS,
-    ON_STOP,
-    STOP_LOWER,
-    STOP_UPPER,
-    STRIKE_SPEED,
-    ArmCore,
-)
+from ilc_ros.testing.cpucap import CpuCapUnavailableError, cpu_cap, cpu_seconds, freeze
+from ilc_ros.testing.hard_stops import JOINTS, ON_STOP, STOP_LOWER, STOP_UPPER
+from ilc_ros.testing.standin_hardware import STRIKE_SPEED, ArmCore
 
 pytestmark = pytest.mark.graph
 
-STANDIN = Path(__file__).with_name("standin_hardware.py")
+STANDIN = [sys.executable, "-m", "ilc_ros.testing.standin_hardware"]
 
 #: Publishes one wrong-length message, then EFFORT for SECONDS at 100 Hz, once the arm's
 #: subscription has matched, and prints how many of those: python -c PUBLISHER EFFORT
@@ -66,14 +60,9 @@ rclpy.try_shutdown()
 """
 
 
-def _env(ros_graph: dict[str, str]) -> dict[str, str]:
-    # the checkout's ilc_ros, as test_hardware.py runs the stand-in
-    return dict(ros_graph, PYTHONPATH=str(ROOT / "ilc_ros"))
-
-
 def _arm(tmp_path: Path, ros_graph: dict[str, str], *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, str(STANDIN), "--rate", "200", "--tag",
-                             str(tmp_path), *args], env=_env(ros_graph),
+    return subprocess.Popen([*STANDIN, "--rate", "200", "--tag", str(tmp_path), *args],
+                            env=ros_graph,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
@@ -116,7 +105,7 @@ def test_constant_effort_strikes_a_stop_and_the_record_says_so(
                "--record", str(rec))
     try:
         pub = subprocess.run([sys.executable, "-c", PUBLISHER, "0,2.0,0,0", "2",
-                              str(tmp_path)], env=_env(ros_graph), capture_output=True,
+                              str(tmp_path)], env=ros_graph, capture_output=True,
                              text=True, timeout=60)
         assert pub.returncode == 0, pub.stdout + pub.stderr
         time.sleep(0.6)  # one rewrite of the record while the arm still runs

@@ -1,7 +1,7 @@
 """System tier: hardware mode through a JointTrajectoryController stand-in (issue 13).
 
 ``hardware.interface: trajectory`` with ``config/hardware_trajectory.yaml`` against the
-JTC-like arm of standin_jtc.py (position servos at 500 Hz, a 100 Hz bus on the wall
+JTC-like arm of ilc_ros.testing.standin_jtc (position servos at 500 Hz, a 100 Hz bus on the wall
 clock, quantised sensors, the JTC's rules), in two variants with their own servo gains,
 payload and friction. Each learns a reference correction; every trial's bag holds the
 trajectory sent and /joint_states, the report reads them, and the export replays one.
@@ -21,7 +21,7 @@ from conftest import ROOT, run_runner
 
 pytestmark = [pytest.mark.graph, pytest.mark.slow]
 
-STANDIN = Path(__file__).with_name("standin_jtc.py")
+STANDIN = [sys.executable, "-m", "ilc_ros.testing.standin_jtc"]
 TOPIC = "/arm_controller/joint_trajectory"
 VARIANTS = {
     "vendor_like": [],
@@ -33,9 +33,8 @@ VARIANTS = {
 
 def run_with_standin(tmp_path: Path, env: dict[str, str], arm_args: list[str],
                      runner_args: list[str]) -> tuple[subprocess.CompletedProcess[str], str]:
-    arm = subprocess.Popen([sys.executable, str(STANDIN), "--seconds", "400", "--tag",
-                            str(tmp_path), *arm_args],
-                           env=dict(env, PYTHONPATH=str(ROOT / "ilc_ros")),
+    arm = subprocess.Popen([*STANDIN, "--seconds", "400", "--tag", str(tmp_path), *arm_args],
+                           env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         res = run_runner(["--mode", "hardware", "--domain-id", env["ROS_DOMAIN_ID"],

@@ -5,8 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-
-from . import synth
+from ilc_ros.testing import synth
 
 
 @pytest.fixture(scope="session")

@@ -28,6 +28,7 @@ from ilc_ros.recording import (
     rmse_from_bag,
 )
 from ilc_ros.recording.reader import TRUE_JOINT_STATES, deserialize_cdr
+from ilc_ros.testing import synth
 from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from mcap.records import Chunk, Message
@@ -36,10 +37,7 @@ from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_typestore
 
-from . import synth
-
-REPO = Path(__file__).resolve().parents[2]
-SYNTH = Path(__file__).with_name("synth.py")
+SYNTH = [sys.executable, "-m", "ilc_ros.testing.synth"]
 
 
 def _read_both(bag: Path) -> tuple[Counter[str], Counter[str]]:
@@ -71,10 +69,8 @@ def crashed(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
     Returns the run directory and the messages trial 1 had on disk for sure.
     """
     run_dir = tmp_path_factory.mktemp("crash")
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
-        [str(REPO / "ilc_ros"), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen([sys.executable, str(SYNTH), "crash", str(run_dir)],
-                            stdout=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen([*SYNTH, "crash", str(run_dir)], stdout=subprocess.PIPE,
+                            text=True)
     on_disk = 0
     try:
         assert proc.stdout is not None

@@ -34,11 +34,10 @@ from ilc_ros.recording import (
 from ilc_ros.recording.layout import BagWriteError
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag, _Server
 from ilc_ros.recording.reserve import RESERVE_FILE, DiskReserve
+from ilc_ros.testing import synth
 from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from rosbags.highlevel import AnyReader
-
-from . import synth
 
 _REAL_WRITE = os.write
 #: Room on the faked disk [bytes]: past the header and one whole chunk, which may reach

@@ -10,8 +10,7 @@ from pathlib import Path
 import pytest
 from ilc_ros.recording import BagError, bag_status, read_trial_bag, recover_bag, rmse_from_bag
 from ilc_ros.recording.offload import BagWriterProcess, OffloadedBag
-
-from . import synth
+from ilc_ros.testing import synth
 
 
 def _write(worker: BagWriterProcess, bag: Path, tr: synth.Trial, batch: int) -> OffloadedBag:

@@ -16,9 +16,9 @@ from ilc_ros.recording import (
     trial_index_of,
 )
 from ilc_ros.recording.reader import TRUE_JOINT_STATES
+from ilc_ros.testing import synth
 from ilc_ros.transport import topics as tp
 
-from . import synth
 from .conftest import bag_of
 
 

@@ -15,9 +15,9 @@ import pytest
 from ilc_ros.core.metrics import rmse
 from ilc_ros.recording import BagError, TrialBagWriter, rmse_from_bag
 from ilc_ros.report.run_report import main, make_report
+from ilc_ros.testing import synth
 from matplotlib.image import imread
 
-from . import synth
 from .conftest import bag_of
 
 REPO = Path(__file__).resolve().parents[2]
@@ -122,7 +122,7 @@ def test_main(run: tuple[Path, list[synth.Trial]], tmp_path: Path,
 
 
 def test_script_wrapper() -> None:
-    env = {**os.environ, "PYTHONPATH": str(REPO / "ilc_ros")}
+    env = dict(os.environ)  # the installed package, as a user runs it
     out = subprocess.run([sys.executable, str(REPO / "scripts" / "report.py"), "--help"],
                          check=True, capture_output=True, text=True, env=env, timeout=60)
     assert "RUN_DIR" in out.stdout and "--out" in out.stdout

@@ -16,12 +16,11 @@ from ilc_ros.core.protocol.jtc_plan import make_learner
 from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.recording import TrialBagWriter, rmse_from_bag
 from ilc_ros.recording.export import best_trial, export_trial, sent_trajectory
+from ilc_ros.testing.synth import event, joint_state
 from ilc_ros.transport.joint_trajectory import from_yaml, points_from_msg, points_msg
 from ilc_ros.transport.messages import reference_msg
 from ilc_ros.transport.topics import trajectory_recorded
 from rclpy.serialization import serialize_message
-
-from .synth import event, joint_state
 
 ROOT = Path(__file__).resolve().parents[2]
 TOPIC = "/arm_controller/joint_trajectory"

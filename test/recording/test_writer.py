@@ -28,13 +28,13 @@ from ilc_ros.recording import (
     type_description_hash,
 )
 from ilc_ros.recording.reader import deserialize_cdr
+from ilc_ros.testing import synth
 from ilc_ros.transport import topics as tp
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 from rosbags.highlevel import AnyReader
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from . import synth
 from .conftest import bag_of
 
 REPO = Path(__file__).resolve().parents[2]
@@ -334,5 +334,5 @@ def test_no_ros_import() -> None:
     code = ("import sys\nimport ilc_ros.recording, ilc_ros.report.run_report\n"
             "bad = [m for m in sys.modules if m.split('.')[0] in ('rclpy', 'rosidl_runtime_py')]\n"
             "assert not bad, bad\n")
-    env = {**os.environ, "PYTHONPATH": str(REPO / "ilc_ros")}
+    env = dict(os.environ)  # the installed package, as a user runs it
     subprocess.run([sys.executable, "-c", code], check=True, timeout=60, env=env)

@@ -6,6 +6,8 @@ Rules (docs/design.md, "Layers"):
   (its configuration files are YAML), at any depth, a function's own imports included;
 - transport imports no node and no runner;
 - nodes import no runner;
+- no room but ``testing`` imports ``ilc_ros.testing`` (the stand-ins are for tests and
+  benchmarks, never part of a run);
 - no cycle, between modules or between rooms (``ilc_ros.<room>``, ``ilc_ros.core.<room>``),
   in module-level imports;
 - each room imports only the rooms docs/design.md's room table says it may, and the table
@@ -132,6 +134,9 @@ def violations(sources: dict[str, str],
                 out.append(f"{mod}: the core imports {name}")
             if name.startswith(FORBIDDEN.get(room, ("\0",))):
                 out.append(f"{mod}: {room} imports {name}")
+            if name.startswith("ilc_ros.testing") and room != "testing":
+                out.append(f"{mod}: {room or 'the package'} imports {name}, which only tests "
+                           f"and scripts may")
         deps = {n for n in _imports(src, top_level=True) if n in modules and n != mod}
         graph[mod] = deps
         for d in deps:
@@ -181,6 +186,9 @@ PLANTED = {
     "a node imports the runner": (
         {"ilc_ros.nodes.x": "def f():\n    from ilc_ros.runner.cli import main\n"},
         "nodes imports ilc_ros.runner"),
+    "a room imports the testing room": (
+        {"ilc_ros.runner.x": "def f():\n    from ilc_ros.testing.cpucap import cpu_cap\n"},
+        "runner imports ilc_ros.testing.cpucap, which only tests and scripts may"),
     "a room imports a higher room": (
         {"ilc_ros.core.model.x": "from ilc_ros.core.sim import plant\n",
          "ilc_ros.core.sim.plant": ""},

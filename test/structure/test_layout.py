@@ -15,6 +15,7 @@ ROOT = Path(__file__).resolve().parents[2]
 PKG = ROOT / "ilc_ros" / "ilc_ros"
 MODULE_MAX = 500  # lines, every module of the package: a backstop, not the design
 NODE_MAX = 150  # lines, every node file (nodes/*_node.py)
+FUNCTION_MAX = 60  # lines of a function's body, its docstring left out (numpydoc is long)
 
 
 def _modules() -> dict[str, Path]:
@@ -154,8 +155,36 @@ def test_every_node_file_at_most_150_lines() -> None:
     assert not over, f"node files over {NODE_MAX} lines: {over}"
 
 
+def long_functions(source: str, limit: int = FUNCTION_MAX) -> dict[str, int]:
+    """``{function name: body lines}`` of the functions in ``source`` longer than ``limit``
+    (the docstring is not counted; a nested function counts within its parent too)."""
+    over = {}
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            body = node.body
+            if body and isinstance(body[0], ast.Expr) and \
+                    isinstance(getattr(body[0], "value", None), ast.Constant) and \
+                    isinstance(body[0].value.value, str):
+                body = body[1:]
+            if body and (n := node.end_lineno - body[0].lineno + 1) > limit:
+                over[node.name] = n
+    return over
+
+
+def test_every_function_at_most_60_lines() -> None:
+    over = {f"{p.relative_to(ROOT)}:{name}": n for p in _modules().values()
+            for name, n in long_functions(p.read_text()).items()}
+    assert not over, f"functions over {FUNCTION_MAX} lines (docstring aside): {over}"
+
+
+def test_the_function_measure_leaves_the_docstring_out() -> None:
+    doc = '    """' + "\n" * 70 + '    """\n'
+    assert long_functions("def f():\n" + doc + "    return 1\n") == {}
+    assert long_functions("def f():\n" + "    x = 1\n" * 61) == {"f": 61}
+
+
 #: What a user of the repository cannot open: the material next to it, and its issue tracker
-OUTSIDE = ("shared/", "ARCHITECTURE", "FACTS.md", "ISSUE #")
+OUTSIDE = ("shared/", "ARCHITECTURE", "FACTS.md", "ISSUE #", "assumption A2", "(A2")
 
 
 @pytest.mark.parametrize("where", ["ilc_ros", "config", "scripts", "docs", "README.md",

@@ -12,7 +12,7 @@ from ilc_ros.runner.identify import main
 from ilc_ros.runner.offline import run_offline
 
 HARDWARE = Path(__file__).resolve().parents[2] / "config" / "hardware.yaml"
-#: test/graph/standin_hardware.py's "unseen" arm, as plant keys
+#: ilc_ros.testing.standin_hardware's "unseen" arm (VARIANTS), as plant keys
 UNSEEN = ["plant.mass_scale=1.3", "plant.inertia_scale=1.1",
           "plant.viscous=[0.15, 0.45, 0.3, 0.12]", "plant.coulomb=[0.05, 0.1, 0.08, 0.04]",
           "plant.payload_mass=0.06", "plant.payload_com=[0.03, 0.0, 0.01]",
@@ -54,7 +54,7 @@ def test_bad_invocations_exit_with_one_line(tmp_path: Path,
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "no bag of trial 0" in err, err
     assert main(["--config", str(HARDWARE), "--set", "trial.rate=-1", "--out",
-                 str(tmp_path / "x")]) == 1
+                 str(tmp_path / "x")]) == 2  # bad input, as every command exits
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "trial.rate" in err, err
     assert main(["--config", str(HARDWARE), *_sets(SHORT), "--cutoff", "500",

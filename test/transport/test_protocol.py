@@ -69,3 +69,14 @@ def test_missing_fields_take_their_defaults_and_unknown_ones_are_ignored() -> No
     ev = evt.parse_event(_Msg('{"event": "start", "start_ns": 7, "extra": 1}'))
     assert ev == evt.Start(-1, start_ns=7)
     assert evt.Start(0, start_ns=100, n_samples=3, period_ns=10).window == (100, 121)
+
+
+def test_the_design_doc_lists_the_core_kinds() -> None:
+    """The event kinds are defined once (core/protocol/events.py); the doc names them all."""
+    import re
+
+    from conftest import ROOT
+
+    text = (ROOT / "docs" / "design.md").read_text()
+    listed = text[text.index("The kinds: "):].split(".\n")[0]
+    assert set(re.findall(r"`(\w+)`", listed)) == set(events._KINDS)

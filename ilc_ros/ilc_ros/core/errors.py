@@ -13,6 +13,12 @@ __all__ = [
     "IlcValueError",
     "IlcModelError",
     "IlcTimeoutError",
+    "EXIT_OK",
+    "EXIT_FAILED",
+    "EXIT_CONFIG",
+    "EXIT_INTERRUPTED",
+    "exit_code",
+    "error_line",
 ]
 
 
@@ -64,3 +70,23 @@ class IlcModelError(IlcError, RuntimeError):
 
 class IlcTimeoutError(IlcError, TimeoutError):
     """An input the protocol waits for did not come in time (e.g. lockstep's command)."""
+
+
+#: The exit codes of every command (``ilc_run_experiment``, ``ilc_sweep``,
+#: ``ilc_identify``, ``ilc_report``, ``view_run``): the one mapping they share.
+EXIT_OK, EXIT_FAILED, EXIT_CONFIG, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+def exit_code(exc: BaseException) -> int:
+    """The exit code a command ends with on ``exc``: 2 for bad input (a configuration
+    error), 130 for Ctrl-C, 1 for any other failure."""
+    if isinstance(exc, KeyboardInterrupt):
+        return EXIT_INTERRUPTED
+    return EXIT_CONFIG if isinstance(exc, IlcConfigError) else EXIT_FAILED
+
+
+def error_line(exc: BaseException) -> str:
+    """``exc`` as the one line a command prints on stderr before it exits."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted"
+    return f"{'config error' if isinstance(exc, IlcConfigError) else 'error'}: {exc}"

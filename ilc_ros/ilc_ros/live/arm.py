@@ -160,5 +160,5 @@ def _visual(link: ET.Element, shape: str, attrs: dict[str, str],
     vis = ET.SubElement(link, "visual")
     ET.SubElement(vis, "origin", xyz=" ".join(f"{v:.6f}" for v in xyz),
                   rpy=" ".join(f"{v:.6f}" for v in rpy))
-    ET.SubElement(ET.SubElement(vis, "geometry"), shape, **attrs)
+    ET.SubElement(ET.SubElement(vis, "geometry"), shape, attrs)
     ET.SubElement(vis, "material", name=material)

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.core.errors import IlcConfigError
+from ilc_ros.core.errors import IlcConfigError, exit_code
 
 __all__ = ["main"]
 
@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
         server = _server(player, host, port)
     except IlcConfigError as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return exit_code(exc)
     first, last = player.range
     print(f"view_run: {len(player.trials)} trials, {(last - first) * 1e-9:.1f} s of "
           f"experiment time; Foxglove: connect to ws://{host}:{server.port}, layout "

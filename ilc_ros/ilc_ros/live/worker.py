@@ -23,11 +23,15 @@ import threading
 import time
 from multiprocessing.connection import Connection
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.transport import topics
 from ilc_ros.transport.cdr import cdr_stamp_ns
+
+if TYPE_CHECKING:  # imported where used: the parent side needs neither
+    from ilc_ros.live.feed import LiveFeed
+    from ilc_ros.live.server import LiveServer
 
 __all__ = ["FeedProcess", "Decimator", "serve", "cost_line"]
 
@@ -185,46 +189,69 @@ def serve(inp: Connection, out: Connection) -> int:
         return 2
     out.send(("ready", server.port if server else 0))
     progress = Path(spec["progress"]) if spec.get("progress") else None
-    last = {"statics": 0.0, "progress": 0.0}
-    said: list[str] = []
-    sent_ns, announced = -1, 0
-    while True:
-        try:
-            batch = inp.recv() if inp.poll(0.01) else []
-        except (EOFError, OSError):
-            break
+    _Serving(feed, server, out, progress).run(inp)
+    return 0
+
+
+class _Serving:
+    """The child's loop: the parent's batches into the feed, and what the feed derives out
+    to the server, to the parent (the topics its clients need) and to the progress file."""
+
+    def __init__(self, feed: LiveFeed, server: LiveServer | None, out: Connection,
+                 progress: Path | None) -> None:
+        self.feed, self.server, self.out, self.progress = feed, server, out, progress
+        self.last = {"statics": 0.0, "progress": 0.0}
+        self.said: list[str] = []
+        self.sent_ns, self.announced = -1, 0
+
+    def run(self, inp: Connection) -> None:
+        """Serve until the parent closes the pipe, then mark the progress done and stop."""
+        while True:
+            try:
+                batch = inp.recv() if inp.poll(0.01) else []
+            except (EOFError, OSError):
+                break
+            self.take(batch)
+            self.publish(time.monotonic())
+        if self.progress is not None:
+            _write_json(self.progress, {**self.feed.progress(), "done": True})
+        if self.server is not None:
+            self.server.stop()
+
+    def take(self, batch: list[Any]) -> None:
+        """Feed a batch's messages, each at its stamp (or the feed's latest, or the start)."""
+        feed = self.feed
         for topic, data, received in batch:
             if topic in _STAMPED:
                 ns = _stamp(data)
             elif feed.now_ns:
                 ns = feed.now_ns
             else:  # before the first sample: the trial start announced, on its clock
-                announced = _first(data, announced)
-                ns = announced or received
+                self.announced = _first(data, self.announced)
+                ns = self.announced or received
             if ns is not None:
                 feed.on_message(topic, data, ns)
-        now = time.monotonic()
+
+    def publish(self, now: float) -> None:
+        """Send what is due at ``now`` [s, monotonic]: the server's clock, the RMSE history
+        to a new subscriber, the statics each second, the sources, the progress."""
+        feed, server = self.feed, self.server
         if server is not None:
-            if feed.now_ns != sent_ns:
-                sent_ns = feed.now_ns
-                server.time(sent_ns)
+            if feed.now_ns != self.sent_ns:
+                self.sent_ns = feed.now_ns
+                server.time(self.sent_ns)
             if server.rmse_subscribed:
                 server.rmse_subscribed = False
                 feed.history()
-            if now - last["statics"] >= 1.0:
-                last["statics"] = now
+            if now - self.last["statics"] >= 1.0:
+                self.last["statics"] = now
                 feed.statics()
-        if sorted(feed.sources()) != said:
-            said = sorted(feed.sources())
-            out.send(("sources", said))
-        if progress is not None and now - last["progress"] >= 0.2:
-            last["progress"] = now
-            _write_json(progress, {**feed.progress(), "done": False})
-    if progress is not None:
-        _write_json(progress, {**feed.progress(), "done": True})
-    if server is not None:
-        server.stop()
-    return 0
+        if sorted(feed.sources()) != self.said:
+            self.said = sorted(feed.sources())
+            self.out.send(("sources", self.said))
+        if self.progress is not None and now - self.last["progress"] >= 0.2:
+            self.last["progress"] = now
+            _write_json(self.progress, {**feed.progress(), "done": False})
 
 
 def _stamp(data: bytes) -> int | None:

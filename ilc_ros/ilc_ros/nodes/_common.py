@@ -13,7 +13,7 @@ import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Literal, overload
 
 import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
@@ -193,6 +193,16 @@ class IlcNode(Node):
     def state_guard(self, model: RobotModel) -> StateGuard:
         """A :class:`~ilc_ros.core.control.safety.StateGuard` for ``model``'s limits."""
         return StateGuard(self.joints, model.lower, model.upper, 10.0 * model.velocity_limit)
+
+    @overload
+    def admit_state(self, guard: StateGuard, msg: JointState | bytes,
+                    velocity: Literal[True] = True) -> tuple[int, FloatArray, FloatArray] | None:
+        ...
+
+    @overload
+    def admit_state(self, guard: StateGuard, msg: JointState | bytes, velocity: bool
+                    ) -> tuple[int, FloatArray, FloatArray | None] | None:
+        ...
 
     def admit_state(self, guard: StateGuard, msg: JointState | bytes, velocity: bool = True
                     ) -> tuple[int, FloatArray, FloatArray | None] | None:

@@ -27,6 +27,7 @@ the executor's own (py-spy, docs/benchmarks.md).
 
 from __future__ import annotations
 
+import functools
 from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -162,6 +163,6 @@ def bridge(node: Node, msg_types: dict[str, Any], qos: Any) -> list[Any]:
     for topic in sorted(bus.bridged):
         if bus.subscribers(topic):
             subs.append(Node.create_subscription(  # (rclpy's own: not fed from the bus)
-                node, msg_types[topic], topic, lambda data, t=topic: bus.post(t, data), qos,
+                node, msg_types[topic], topic, functools.partial(bus.post, topic), qos,
                 raw=True))
     return subs

@@ -20,6 +20,7 @@ hold the arm's controllers (:mod:`ilc_ros.recording.trials`); exit code 1 at shu
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -81,8 +82,7 @@ class BagRecorderNode(IlcNode):
         bus = _local.BUS
         for topic, ty in self.recorded.items():
             if bus is not None and bus.carries(topic):
-                bus.subscribe(topic, lambda data, t=topic: self.local.append(
-                    (time.time_ns(), t, data)))
+                bus.subscribe(topic, functools.partial(self._local_message, topic))
                 continue
             qos = LATCHED_QOS if topic in topics.LATCHED_TOPICS else (
                 EVENT_QOS if topic == topics.EVENTS else STATE_QOS)
@@ -101,6 +101,9 @@ class BagRecorderNode(IlcNode):
         self.tap.destroy_node()
         self.worker.stop()  # a bag still open stays unfinished: the runner recovers it
         super().destroy_node()
+
+    def _local_message(self, topic: str, data: bytes) -> None:
+        self.local.append((time.time_ns(), topic, data))
 
     def drain(self) -> list[Outcome]:
         """Take every queued recorded message and write it, in the order received."""

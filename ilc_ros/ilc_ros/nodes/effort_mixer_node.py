@@ -10,6 +10,7 @@ closed in time or a joint at its limit brakes it for the run. The rules are :cla
 
 from __future__ import annotations
 
+import functools
 import time
 
 from rclpy.clock import Clock, ClockType
@@ -50,7 +51,7 @@ class EffortMixerNode(IlcNode):
         self.total_pub = self.create_publisher(JointState, topics.EFFORT_TOTAL, STATE_QOS)
         self.events = self.create_publisher(String, topics.EVENTS, EVENT_QOS)
         self.subs = [(topic, self.create_subscription(  # raw: see JointStateReader
-            JointState, topic, lambda m, k=k: self.on_contribution(k, m), STATE_QOS, raw=True))
+            JointState, topic, functools.partial(self.on_contribution, k), STATE_QOS, raw=True))
             for k, topic in enumerate(SOURCES)]
         self.pending: int | None = None  # the trial prepared, not answered 'ready' yet
         self.steady_timer(0.05, self.try_ready)  # a link may come up with no message
@@ -135,8 +136,9 @@ class EffortMixerNode(IlcNode):
     def destroy_node(self) -> None:
         """Leave the arm a command it may keep (:meth:`Mixer.final`), then go."""
         tau = self.mixer.final() if self.mode == "hardware" else None
-        for _ in range(0 if tau is None else 3):  # three, in case one is dropped
-            self.cmd_pub.publish(self.cmd.command(tau))
+        if tau is not None:
+            for _ in range(3):  # three, in case one is dropped
+                self.cmd_pub.publish(self.cmd.command(tau))
         if self.mode == "hardware":
             self.get_logger().info(self.mixer.final_text(tau))
         super().destroy_node()

@@ -51,7 +51,7 @@ class IterationManagerNode(IlcNode):
         resume = bool(self.declare_parameter("manager.resume", False, ParameterDescriptor(
             description="continue the run in out_dir from its last complete trial")).value)
         exp = Experiment(self.cfg)
-        iterations = int(self.cfg.trial.iterations)
+        iterations = self.cfg.trial.iterations
         self.summary = _Store(self.out, self.mode, self.cfg, duration=exp.duration,
                               iterations=iterations)
         self.seq = Sequencer(exp, self.cfg, self.mode, self.summary, SystemClock(),

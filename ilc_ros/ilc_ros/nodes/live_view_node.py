@@ -55,7 +55,7 @@ class LiveViewNode(IlcNode):
         out = str(p("manager.out_dir", "", ParameterDescriptor(description="run directory")).value)
         # Every k-th sample: a plot needs no 1 kHz, and each message costs the view.
         rate, live_rate = self.cfg.trial.rate, self.cfg.live.rate
-        self.period_ns = round(1e9 / rate)
+        self.period_ns = self.cfg.period_ns
         self.keep = Decimator(max(1, round(rate / live_rate)) if live_rate > 0 else 1,
                               self.period_ns).keep
         self.feed = FeedProcess({

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any
 
 from rcl_interfaces.msg import ParameterDescriptor
 from rclpy.clock import Clock, ClockType
@@ -19,8 +18,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ilc_ros.core.errors import IlcConfigError, IlcError
 from ilc_ros.core.laws.learning import MemoryBook
+from ilc_ros.core.protocol import actions as pa
 from ilc_ros.core.protocol.jtc_plan import make_learner
-from ilc_ros.core.protocol.jtc_trial import TrajectoryTrials, TrialResult
+from ilc_ros.core.protocol.jtc_trial import TrajectoryTrials
 from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.nodes._common import EVENT_QOS, LATCHED_QOS, STATE_QOS, IlcNode, run
 from ilc_ros.recording.summary import RunSummary, save_memory
@@ -31,7 +31,6 @@ from ilc_ros.transport.messages import feedforward_msg, ns_time, reference_msg
 
 #: What a JTC subscribes with (rclcpp::SystemDefaultsQoS: reliable, volatile).
 TRAJECTORY_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
-EVENTS = {"prepare": pr.Prepare, "start": pr.Start, "end": pr.End}  # the sequencer's announcements
 
 
 class TrajectoryTrialNode(IlcNode):
@@ -53,16 +52,16 @@ class TrajectoryTrialNode(IlcNode):
             raise IlcConfigError("mode", self.mode, "trajectory trials run in hardware mode")
         self.out = Path(str(out))
         self.exp = Experiment(self.cfg)
-        learner, iterations = make_learner(self.exp), int(self.cfg.trial.iterations)
+        learner, iterations = make_learner(self.exp), self.cfg.trial.iterations
         book = MemoryBook(self.exp.make_monitor(), self.exp.zero_memory())
         self.seq = TrajectoryTrials(self.exp, learner, book, iterations, wait_recorder=wait,
-                                    clock=lambda: self.get_clock().now().nanoseconds)
+                                       clock=lambda: self.get_clock().now().nanoseconds)
         self.summary = RunSummary(self.out, self.mode, self.cfg, duration=self.exp.duration,
                                   iterations=iterations, interface="trajectory",
                                   memory_unit=learner.unit)
         save_memory(self.out, 0, book.memory)
         self.guard, self.t_wall = self.state_guard(self.exp.model), time.perf_counter()
-        topic = str(self.cfg.hardware.trajectory_topic)
+        topic = self.cfg.hardware.trajectory_topic
         self.traj_pub = self.create_publisher(JointTrajectory, topic, TRAJECTORY_QOS)
         self.ref_pub = self.create_publisher(JointTrajectory, topics.REFERENCE, LATCHED_QOS)
         self.ff_pub = self.create_publisher(Float64MultiArray, topics.FEEDFORWARD, LATCHED_QOS)
@@ -90,39 +89,36 @@ class TrajectoryTrialNode(IlcNode):
         elif isinstance(ev, pr.Recorded):
             self.act(self.seq.on_recorded(time.monotonic(), ev.trial))
 
-    def act(self, actions: list[tuple[str, Any]]) -> None:
+    def act(self, actions: list[pa.JtcAction]) -> None:
         """Carry out the sequencer's actions, in order (a hold goes out first)."""
-        for kind, payload in actions:
+        for a in actions:
             try:
-                self._act(kind, payload)
+                self._act(a)
             except IlcError as exc:  # a trajectory that would carry a NaN is not sent
                 self.close(f"trial {self.seq.k}: {exc}")
 
-    def _act(self, kind: str, payload: Any) -> None:
-        if kind == "send":
-            self.traj_pub.publish(points_msg(payload, self.joints))
-        elif kind == "build":
-            self.built = points_msg(payload, self.joints)
-        elif kind == "stamp_send":  # the prebuilt trial, stamped now
-            self.built.header.stamp = ns_time(payload)
+    def _act(self, a: pa.JtcAction) -> None:
+        if isinstance(a, pa.SendPoints):
+            self.traj_pub.publish(points_msg(a.points, self.joints))
+        elif isinstance(a, pa.BuildTrial):
+            self.built = points_msg(a.points, self.joints)
+        elif isinstance(a, pa.SendTrial):  # the prebuilt trial, stamped now
+            self.built.header.stamp = ns_time(a.stamp_ns)
             self.traj_pub.publish(self.built)
-        elif kind == "reference":
-            self.ref_pub.publish(reference_msg(self.exp.knots, self.joints, payload))
-            self.ff_pub.publish(feedforward_msg(self.seq.book.memory))
+        elif isinstance(a, pa.PublishPhase):
+            self.ref_pub.publish(reference_msg(a.knots, self.joints, a.start_ns))
+            self.ff_pub.publish(feedforward_msg(a.memory))
             self.t_wall = time.perf_counter()
-        elif kind == "event":
-            name, fields = payload
-            if name == "log":
-                self.get_logger().warn(fields["text"])
-            else:
-                self.events.publish(pr.to_msg(EVENTS[name](trial=self.seq.k, **fields)))
-        elif kind == "trial":
-            assert isinstance(payload, TrialResult)
-            self.trial_done(payload)
-        elif kind == "done":
-            self.close(payload[1] if payload[0] else "")
+        elif isinstance(a, pa.Send):
+            self.events.publish(pr.to_msg(a.event))
+        elif isinstance(a, pa.Log):
+            self.get_logger().warn(a.text)
+        elif isinstance(a, pa.TrialDone):
+            self.trial_done(a.result)
+        elif isinstance(a, pa.Finish):
+            self.close(a.reason if a.code else "")
 
-    def trial_done(self, r: TrialResult) -> None:
+    def trial_done(self, r: pa.TrialResult) -> None:
         """Publish and store the next memory, write the trial down."""
         self.next_pub.publish(feedforward_msg(r.memory_next))
         if r.index < self.seq.iterations:  # stored before the next trial plays it

@@ -185,7 +185,14 @@ class OpenBag:
                            "run recover_bag() first")
         if self.status in ("writing", "missing"):
             raise BagError(f"{self.path}: bag {self.status}")
-        wanted = None if want is None else set(want) | {tp.REFERENCE, tp.EVENTS}
+        self._read_raw(None if want is None else set(want) | {tp.REFERENCE, tp.EVENTS})
+        self._decoded: dict[str, list[tuple[int, Any]]] = {}
+        self._states: dict[str, _Stamped | None] = {}
+        self._read_metadata()
+        self._read_reference(self._read_events())
+
+    def _read_raw(self, wanted: set[str] | None) -> None:
+        """The raw messages of the ``wanted`` topics (None: all); counts and types of all."""
         self.raw: dict[str, list[tuple[int, bytes]]] = {}
         try:
             with AnyReader([self.path], default_typestore=_jazzy()) as reader:
@@ -204,9 +211,9 @@ class OpenBag:
             raise
         except Exception as exc:  # rosbags' AnyReaderError, ReaderError
             raise BagError(f"{self.path}: cannot read bag: {exc}") from exc
-        self._decoded: dict[str, list[tuple[int, Any]]] = {}
-        self._states: dict[str, _Stamped | None] = {}
 
+    def _read_metadata(self) -> None:
+        """The configuration and the trial index the recorder stored in the bag's metadata."""
         meta = mcap_metadata(self.path)
         self.config_yaml = meta.get(CONFIG_METADATA, {}).get(CONFIG_ATTACHMENT, "")
         try:
@@ -219,6 +226,9 @@ class OpenBag:
         if bag_trial not in (None, "null"):
             self.trial = int(json.loads(bag_trial))
 
+    def _read_events(self) -> int | None:
+        """The events, the trial (if the metadata did not say) and its first start event:
+        its log time kept, its ``start_ns`` returned (None without one)."""
         self.events: list[dict[str, Any]] = []
         self.event_log: list[int] = []
         for log_ns, msg in self.msgs(tp.EVENTS):
@@ -235,12 +245,15 @@ class OpenBag:
             self.trial = starts[0][0].trial if starts else trial_index_of(self.path)
         # the first start event of this trial (the manager repeats it until the plant is done)
         self.start_log: int | None = None
-        start_ns_ev: int | None = None
         for e, ts in starts:
             if e.trial == self.trial:
-                self.start_log, start_ns_ev = ts, e.start_ns
-                break
+                self.start_log = ts
+                return e.start_ns
+        return None
 
+    def _read_reference(self, start_ns_ev: int | None) -> None:
+        """The trial's reference and grid: the reference stamped ``start_ns_ev`` (the start
+        event's), or the last one without a start event."""
         refs = self.msgs(tp.REFERENCE)
         if not refs:
             raise BagError(f"{self.path}: no {tp.REFERENCE} message; the trial grid is unknown")

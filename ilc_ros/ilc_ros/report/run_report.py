@@ -29,6 +29,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from ilc_ros.core.checks import FloatArray
+from ilc_ros.core.errors import EXIT_CONFIG, error_line, exit_code
 from ilc_ros.core.metrics import PAPER_TABLE2
 from ilc_ros.recording import (
     BagError,
@@ -239,6 +240,49 @@ def _csv(rows: list[TrialRow], joints: list[str], sources: dict[int, str]) -> by
     return ("\n".join(lines) + "\n").encode()
 
 
+def _row(k: int, bag: Path) -> TrialRow:
+    """The table's line of ``bag``, the run's ``k``-th: its RMSE, or why it was skipped."""
+    idx = trial_index_of(bag)
+    trial = idx if idx is not None else k
+    status = bag_status(bag)
+    if status not in ("complete", "incomplete"):
+        hint = "; run ilc_ros.recording.recover_bag" if status == "interrupted" else ""
+        return TrialRow(trial, bag, f"skipped ({status}{hint})", None)
+    try:
+        return TrialRow(trial, bag, status, rmse_from_bag(bag))
+    except BagError as exc:
+        return TrialRow(trial, bag, f"skipped ({exc})", None)
+
+
+def _say_tables(say: Callable[[str], None], run_dir: Path, rows: list[TrialRow],
+                first: TrialRecord) -> bool:
+    """Print the per-trial table, the RMSE tables and the check against ``summary.json``;
+    returns whether the run is the paper's scenario (its Table 2 shown)."""
+    ok, joints = [r for r in rows if r.rmse is not None], first.joints
+    say(f"ilc_report: {run_dir}: {len(rows)} trial bags, {len(ok)} readable; "
+        f"RMSE recomputed from the bags (q from {first.q_source})")
+    widths = _widths(joints)
+    say(f"{'trial':>5}{''.join(f'{j:>{w}}' for j, w in zip(joints, widths, strict=True))}"
+        "   [rad]  bag")
+    for r in rows:
+        vals = _fmt_row(r.rmse, widths) if r.rmse is not None else \
+            "".join(f"{'-':>{w}}" for w in widths)
+        say(f"{r.trial:>5}{vals}          {r.status}")
+    say("")
+    paper = is_paper_scenario(first.config)
+    for line in rmse_table_lines(joints, [{"index": r.trial, "rmse": list(r.rmse)} for r in ok
+                                          if r.rmse is not None], paper):
+        say(line)
+    stored = summary_rmse(run_dir)
+    common = [(stored[r.trial], r.rmse) for r in ok if r.trial in stored
+              and r.rmse is not None and stored[r.trial].shape == r.rmse.shape]
+    if common:
+        diff = max(float(np.nanmax(np.abs(a - b))) for a, b in common)
+        say(f"check against summary.json: max |bag - summary| = {diff:.3g} rad "
+            f"over {len(common)} trials")
+    return paper
+
+
 def make_report(run_dir: Path, out_dir: Path | None = None, *,
                 echo: Callable[[str], None] | None = print) -> list[Path]:
     """Recompute every trial's RMSE from the run's bags, print the tables, write the figures.
@@ -271,19 +315,7 @@ def make_report(run_dir: Path, out_dir: Path | None = None, *,
     bags = list_trial_bags(run_dir)
     if not bags:
         raise BagError(f"no trial bags in {run_dir / 'bags'}")
-    rows: list[TrialRow] = []
-    for k, bag in enumerate(bags):
-        idx = trial_index_of(bag)
-        trial = idx if idx is not None else k
-        status = bag_status(bag)
-        if status not in ("complete", "incomplete"):
-            hint = "; run ilc_ros.recording.recover_bag" if status == "interrupted" else ""
-            rows.append(TrialRow(trial, bag, f"skipped ({status}{hint})", None))
-            continue
-        try:
-            rows.append(TrialRow(trial, bag, status, rmse_from_bag(bag)))
-        except BagError as exc:
-            rows.append(TrialRow(trial, bag, f"skipped ({exc})", None))
+    rows = [_row(k, bag) for k, bag in enumerate(bags)]
     ok = [r for r in rows if r.rmse is not None]
     if not ok:
         raise BagError(f"no readable trial bag in {run_dir / 'bags'}: "
@@ -293,27 +325,7 @@ def make_report(run_dir: Path, out_dir: Path | None = None, *,
     joints = first.joints
     sources = {ok[0].trial: first.q_source, ok[-1].trial: last.q_source}
 
-    say(f"ilc_report: {run_dir}: {len(rows)} trial bags, {len(ok)} readable; "
-        f"RMSE recomputed from the bags (q from {first.q_source})")
-    widths = _widths(joints)
-    say(f"{'trial':>5}{''.join(f'{j:>{w}}' for j, w in zip(joints, widths, strict=True))}"
-        "   [rad]  bag")
-    for r in rows:
-        vals = _fmt_row(r.rmse, widths) if r.rmse is not None else \
-            "".join(f"{'-':>{w}}" for w in widths)
-        say(f"{r.trial:>5}{vals}          {r.status}")
-    say("")
-    paper = is_paper_scenario(first.config)
-    for line in rmse_table_lines(joints, [{"index": r.trial, "rmse": list(r.rmse)} for r in ok
-                                          if r.rmse is not None], paper):
-        say(line)
-    stored = summary_rmse(run_dir)
-    common = [(stored[r.trial], r.rmse) for r in ok if r.trial in stored
-              and r.rmse is not None and stored[r.trial].shape == r.rmse.shape]
-    if common:
-        diff = max(float(np.nanmax(np.abs(a - b))) for a, b in common)
-        say(f"check against summary.json: max |bag - summary| = {diff:.3g} rad "
-            f"over {len(common)} trials")
+    paper = _say_tables(say, run_dir, rows, first)
 
     out.mkdir(parents=True, exist_ok=True)
     written = [out / "rmse.csv", out / "fig3_tracking.png", out / "fig4_rmse.png",
@@ -339,12 +351,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if not args.run_dir.is_dir():
         print(f"error: {args.run_dir} is not a directory", file=sys.stderr)
-        return 2
+        return EXIT_CONFIG
     try:
         make_report(args.run_dir, args.out)
     except BagError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+        print(error_line(exc), file=sys.stderr)
+        return exit_code(exc)
     return 0
 
 

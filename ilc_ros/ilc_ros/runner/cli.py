@@ -19,7 +19,7 @@ import numpy as np
 
 from ilc_ros.core.config import Config
 from ilc_ros.core.config.schema import load_config, validate_config
-from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.errors import IlcConfigError, IlcError, error_line, exit_code
 from ilc_ros.recording.summary import is_paper_scenario
 from ilc_ros.runner.options import MODES, Options, default_layout, parse_args
 from ilc_ros.runner.progress import print_table2, progress_line
@@ -56,15 +56,9 @@ def main(argv: list[str] | None = None) -> int:
             from ilc_ros.runner.supervisor import run_graph
 
             code = run_graph(cfg, out, opts)
-    except IlcConfigError as exc:
-        print(f"config error: {exc}", file=sys.stderr)
-        return 2
-    except IlcError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    except (IlcError, KeyboardInterrupt) as exc:
+        print(error_line(exc), file=sys.stderr)
+        return exit_code(exc)
     print(f"wall time {time.perf_counter() - t0:.1f} s; summary: {out / 'summary.json'}")
     if code != 0:
         if (cause := first_cause(out)) is not None:  # after the nodes' reports: the cause

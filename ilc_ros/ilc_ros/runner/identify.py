@@ -34,7 +34,7 @@ from matplotlib.figure import Figure
 from ilc_ros.core.config import Config
 from ilc_ros.core.config.schema import load_config, validate_config
 from ilc_ros.core.config.yaml_doc import config_to_yaml
-from ilc_ros.core.errors import IlcError
+from ilc_ros.core.errors import IlcError, error_line, exit_code
 from ilc_ros.core.model.identify import PARAMETER_NAMES, Identification, identify
 from ilc_ros.core.model.robot import resolve_package_uri
 from ilc_ros.core.model.urdf_inertia import BodyParts, body_parts, write_urdf
@@ -65,7 +65,7 @@ def trial_data(run_dir: Path, trial: int) -> tuple[Config, np.ndarray, np.ndarra
     cfg = validate_config(rec.config, Path(rec.config.get("config_dir", ".")))
     q, tau = rec.q_meas, rec.tau_total
     if tau is None:  # older bags: the mixer's sum, saturated as the mixer does
-        lim = np.asarray(cfg.robot.effort_limit)
+        lim = cfg.robot.effort_limit
         tau = np.clip(rec.tau_id + rec.tau_fb + rec.tau_ilc, -lim, lim)
     if np.isnan(q[:, 0]).mean() > 0.5:
         # a real arm's own stamps, off the grid: everything interpolated onto it
@@ -75,7 +75,7 @@ def trial_data(run_dir: Path, trial: int) -> tuple[Config, np.ndarray, np.ndarra
         if rec.message_counts.get(tp.EFFORT_TOTAL, 0):
             tau = bag.resampled(tp.EFFORT_TOTAL, "effort")
         else:
-            lim = np.asarray(cfg.robot.effort_limit)
+            lim = cfg.robot.effort_limit
             tau = np.clip(sum(bag.resampled(t, "effort") for t in parts), -lim, lim)
     order = [rec.joints.index(j) for j in cfg.robot.joints]
     return cfg, q[:, order], tau[:, order], 1e9 / rec.period_ns
@@ -88,7 +88,7 @@ def offline_data(cfg: Config) -> tuple[np.ndarray, np.ndarray, float]:
                          exp.make_envelope())
     if data.aborted is not None:
         raise IlcError(f"trial 0 aborted: {data.aborted}")
-    return data.q_meas, data.tau_cmd, float(cfg.trial.rate)
+    return data.q_meas, data.tau_cmd, cfg.trial.rate
 
 
 def table(ident: Identification) -> str:
@@ -230,9 +230,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                          parts={p.joint: (p.point, p.rotational) for p in parts})
         out = args.out or args.run_dir / "identified"
         config = write_outputs(out, cfg, ident, parts, link, vc)
-    except (IlcError, BagError, OSError) as exc:
-        print(f"ilc_identify: {exc}", file=sys.stderr)
-        return 1
+    except (IlcError, OSError) as exc:  # (a BagError is an IlcError)
+        print(f"ilc_identify: {error_line(exc)}", file=sys.stderr)
+        return exit_code(exc)
     print(f"identified from {source} at {rate:g} Hz")
     print(table(ident))
     print(f"wrote {out}/identified.urdf, identification.json, identification.png")

@@ -18,9 +18,15 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # imported where used: rclpy is there only beside a graph
+    from rclpy.node import Node
+    from rclpy.publisher import Publisher
+
+    from ilc_ros.core.model.robot import RobotModel
 
 __all__ = ["main", "FINAL_LINE"]
 
@@ -56,7 +62,31 @@ def main(argv: list[str] | None = None) -> int:
     LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,  # noqa: N806
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.VOLATILE)
+    _handle_signals(state)
+    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+    node = Node("ilc_safe_stop")
+    try:
+        # Standing by, nothing is spun: the reader keeps the arm's latest sample (depth 1)
+        # and only that one is taken when asked. Spun at the arm's rate, this process took
+        # 0.14 of a core, beside the graph's 0.29 (a CPU-capped host could not spare it).
+        def keep(m: JointState) -> None:
+            state.update(q=jmap.take(m.name, m.position, "position"))
 
+        node.create_subscription(JointState, topics.JOINT_STATES, keep, LATEST_QOS)
+        pub = node.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
+        print("safe stop: standing by", flush=True)
+        while not state["done"] and not state["asked"]:
+            time.sleep(0.05)  # (a signal's handler runs at once)
+        if not state["asked"]:
+            return 0
+        return _send_final(node, pub, state, model, limit)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _handle_signals(state: dict[str, Any]) -> None:
+    """SIGUSR1 asks for the final command, SIGTERM ends the stand-by; SIGINT is ignored."""
     def ask(signum: int, frame: object) -> None:
         state["asked"] = True
 
@@ -66,36 +96,27 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGUSR1, ask)
     signal.signal(signal.SIGTERM, leave)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the group: the runner decides
-    rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-    node = Node("ilc_safe_stop")
-    try:
-        # Standing by, nothing is spun: the reader keeps the arm's latest sample (depth 1)
-        # and only that one is taken when asked. Spun at the arm's rate, this process took
-        # 0.14 of a core, beside the graph's 0.29 (a CPU-capped host could not spare it).
-        node.create_subscription(JointState, topics.JOINT_STATES, lambda m: state.update(
-            q=jmap.take(m.name, m.position, "position")), LATEST_QOS)
-        pub = node.create_publisher(Float64MultiArray, topics.COMMANDS, STATE_QOS)
-        print("safe stop: standing by", flush=True)
-        while not state["done"] and not state["asked"]:
-            time.sleep(0.05)  # (a signal's handler runs at once)
-        if not state["asked"]:
-            return 0
-        until = time.monotonic() + TAKE_WAIT
-        while state["q"] is None and time.monotonic() < until:
-            rclpy.spin_once(node, timeout_sec=0.02)
-        if state["q"] is None:
-            print("safe stop: no /joint_states from the arm: no final command sent", flush=True)
-            return 1
-        tau = np.clip(model.gravity(state["q"]), -limit, limit)
-        for _ in range(3):
-            pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
-            rclpy.spin_once(node, timeout_sec=0.01)
-        print(f"safe stop: the mixer did not send the arm's last command; sent gravity at "
-              f"the arm's pose, {np.array2string(tau, precision=4)} N·m", flush=True)
-        return 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
+
+
+def _send_final(node: Node, pub: Publisher, state: dict[str, Any], model: RobotModel,
+                limit: np.ndarray) -> int:
+    """Take the arm's latest sample and command gravity there, saturated; 1 without one."""
+    import rclpy  # main() imported both already: no cost, no new failure here
+    from std_msgs.msg import Float64MultiArray
+
+    until = time.monotonic() + TAKE_WAIT
+    while state["q"] is None and time.monotonic() < until:
+        rclpy.spin_once(node, timeout_sec=0.02)
+    if state["q"] is None:
+        print("safe stop: no /joint_states from the arm: no final command sent", flush=True)
+        return 1
+    tau = np.clip(model.gravity(state["q"]), -limit, limit)
+    for _ in range(3):
+        pub.publish(Float64MultiArray(data=[float(x) for x in tau]))
+        rclpy.spin_once(node, timeout_sec=0.01)
+    print(f"safe stop: the mixer did not send the arm's last command; sent gravity at "
+          f"the arm's pose, {np.array2string(tau, precision=4)} N·m", flush=True)
+    return 0
 
 
 if __name__ == "__main__":

@@ -156,7 +156,7 @@ class Supervisor:
             pr.p.wait()
             pr.fh.close()
 
-    def watch(self, printer: TrialPrinter, finished: Callable[[], bool]) -> int:
+    def watch(self, printer: Callable[[], None], finished: Callable[[], bool]) -> int:
         """Wait until the manager exits or a node fails; 0 on success, 1 on a failure.
 
         ``finished()`` tells whether summary.json says the experiment finished (a node

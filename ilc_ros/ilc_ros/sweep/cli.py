@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from ilc_ros.core.errors import IlcConfigError, IlcError
+from ilc_ros.core.errors import IlcConfigError, IlcError, error_line, exit_code
 from ilc_ros.sweep.drivers import ListDriver, OptunaDriver
 from ilc_ros.sweep.execute import check_address, open_client, run_rows
 from ilc_ros.sweep.objective import AGGREGATES, parse_objective
@@ -151,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         plan, objective, store, driver, out = _setup(args)
     except IlcConfigError as exc:
-        print(f"sweep: config error: {exc}", file=sys.stderr)
-        return 2
+        print(f"sweep: {error_line(exc)}", file=sys.stderr)
+        return exit_code(exc)
     on_disk = len(store.rows)
     todo = driver.total
     print(f"sweep: {plan.base_cfg.name} | {args.search} over {plan.keys or 'no key'} | "
@@ -193,16 +193,11 @@ def main(argv: list[str] | None = None) -> int:
                 stats["t0"] = time.perf_counter()
                 run_rows(client, driver, max(2, 2 * threads), on_result)
                 stats["t1"] = time.perf_counter()  # before the cluster's teardown
-    except IlcConfigError as exc:
-        print(f"sweep: config error: {exc}", file=sys.stderr)
-        return 2
-    except IlcError as exc:
-        print(f"sweep: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"sweep: interrupted; {len(store.rows)} rows in {store.path}: run the same "
-              f"command again to continue", file=sys.stderr)
-        return 130
+    except (IlcError, KeyboardInterrupt) as exc:
+        more = f"; {len(store.rows)} rows in {store.path}: run the same command again to " \
+            "continue" if isinstance(exc, KeyboardInterrupt) else ""
+        print(f"sweep: {error_line(exc)}{more}", file=sys.stderr)
+        return exit_code(exc)
     return _finish(args, plan, objective, store, out, stats)
 
 

@@ -62,7 +62,7 @@ def model_key(cfg: Config) -> tuple[str, tuple[str, ...], tuple[float, ...]]:
     """What the nominal model depends on: the URDF (as given, and where it is looked up
     from), the joint list and gravity."""
     r = cfg.robot
-    urdf = str(r.urdf)
+    urdf = r.urdf
     if not urdf.startswith("package://") and not Path(urdf).is_absolute():
         urdf = str(Path(cfg.config_dir) / urdf)
     return urdf, tuple(r.joints), tuple(float(g) for g in r.gravity)

@@ -3,20 +3,9 @@
 No ROS import here: the recorder, the report and the tests read these names too.
 
 Trial events travel on :data:`EVENTS` as ``std_msgs/String`` holding one JSON object,
-``{"event": <kind>, "trial": <k>, ...}``. Kinds:
-
-``prepare``    trial k is coming: ``start_ns``, ``n_samples``, ``period_ns`` (the control
-               grid), ``feedforward_crc`` (CRC-32 of the memory to play)
-``ready``      a node has the reference (and feedforward) of trial k; field ``node``
-``start``      the manager starts trial k; field ``start_ns``
-``started``    the simulated plant began trial k (the manager stops repeating ``start``)
-``plant_done`` the simulated plant ran trial k's last sample; real-time timing fields
-``end``        trial k is over; fields ``status``, ``rmse`` (rad), ``samples``
-``learned``    the ILC node published the law's update after trial k; field ``crc``
-``fault``      the mixer's watchdog dropped a contributor; fields ``source``, ``reason``
-``recorded``   the recorder closed trial k's bag; field ``path``
-``abort``      trial k is aborted; field ``reason``
-``shutdown``   the experiment is over; every node exits
+``{"event": <kind>, "trial": <k>, ...}``. The kinds and their fields are defined once, as
+the core's dataclasses (:mod:`ilc_ros.core.protocol.events`); docs/design.md section 2
+lists them (a test keeps the two equal).
 """
 
 from __future__ import annotations

@@ -99,9 +99,19 @@ hardware
         return len(self.robot.joints)
 
     @property
+    def period_ns(self) -> int:
+        """The control grid's spacing, 1 / ``trial.rate`` to the nanosecond [ns]."""
+        return round(1e9 / self.trial.rate)
+
+    @property
     def period(self) -> float:
-        """The control period, 1 / ``trial.rate`` [s]."""
-        return 1.0 / self.trial.rate
+        """The control grid's spacing [s] (:attr:`period_ns`, as every loop steps it)."""
+        return self.period_ns * 1e-9
+
+    @property
+    def knot_ns(self) -> int:
+        """The reference's knot spacing, 1 / ``trial.reference_rate`` [ns]."""
+        return round(1e9 / self.trial.reference_rate)
 
     def samples(self, duration: float | None = None) -> tuple[int, int]:
         """``(n_samples, scored_from)``: ``trial.run_up`` plus ``duration`` (default

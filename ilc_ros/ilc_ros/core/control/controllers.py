@@ -101,7 +101,7 @@ class PDController:
         self._alpha = 0.0
 
     def reset(self, v0: FloatArray | None = None) -> None:
-        """Forget the filter state; ``v0`` (n,) [rad/s] seeds it (A2: q̇(0) = q̇_d(0))."""
+        """Forget the filter state; ``v0`` (n,) [rad/s] seeds it (a trial starts at q̇_d(0))."""
         self._q_prev = None
         self._v_filt = np.zeros(self.n) if v0 is None else as_vector(v0, self.n, "v0").copy()
 
@@ -168,6 +168,6 @@ def mix(
     IlcValueError
         If the sum is not finite: a NaN command must never leave the core.
     """
-    tau = clip(tau_ilc + tau_id + tau_pd, -limit, limit)
+    tau: FloatArray = clip(tau_ilc + tau_id + tau_pd, -limit, limit)
     check_finite(tau, "tau")
     return tau

@@ -62,7 +62,7 @@ def hardware_guard(cfg: Config, model: RobotModel, ref: ReferenceTable
     # flips it within half a second; the nodes' work between phases (a learning update, a
     # homing plan) delays up to 250 ms of samples once (measured on the composed graph at
     # 200 Hz: 150-250 ms, by 8-90 ms), which a half-second median took for a slow loop.
-    window = max(8, round(1.0 * float(cfg.trial.rate)))
+    window = max(8, round(1.0 * cfg.trial.rate))
     return Guard(LoopMonitor(budget.bound, s.stall, window), model.lower, model.upper,
                  budget.brake_kp, budget.brake_kd, s.brake_ramp, s.engage_ramp,
                  list(cfg.robot.joints)), budget.lines

@@ -430,7 +430,7 @@ def check_reference(cfg: Config, joints: Sequence[str], lower: FloatArray,
     tr = cfg.trajectory
     key = "trajectory.amplitude" if tr.kind == "sine" else "trajectory.file"
     # The abort envelope's margin counts: a reference inside it would abort every trial.
-    margin = float(cfg.safety.limit_margin)
+    margin = cfg.safety.limit_margin
     lo, hi = lower + margin, upper - margin
     if isinstance(traj, RunUp):
         pre = traj.start

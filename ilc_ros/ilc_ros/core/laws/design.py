@@ -23,8 +23,9 @@ is reported, not refused, since it is the paper's law as written.
 
 from __future__ import annotations
 
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -156,6 +157,106 @@ def _poses(ref: ReferenceTable, count: int = 12) -> ReferenceTable:
     return ReferenceTable(ref.t[idx], ref.q[idx], ref.qd[idx], ref.qdd[idx])
 
 
+@dataclass(frozen=True)
+class _Loops:
+    """One configuration's decoupled joint loops at poses along the reference (rows)."""
+
+    rate: float  # trial.rate [Hz]
+    period: float  # its inverse [s]
+    delay: float  # design.delay [s]
+    u: float  # design.mass_uncertainty
+    velocity: str
+    alpha: float  # the D term's velocity filter's pole
+    modelled: FloatArray  # robot.viscous: the model's own, there at every corner
+    fric_lo: FloatArray  # the least viscous friction stated, the model's included
+    fric: FloatArray  # the most
+    jd: FloatArray  # (poses, n) [kg·m²]: diagonal of M(q_d), armature included
+    kdiag: FloatArray  # (poses, n) [N·m/rad]: of the gravity stiffness
+    ddiag: FloatArray  # (poses, n) [N·m·s/rad]: of the damping, d tau / d qdot
+
+    def stable(self, jn: int, kp: float, kd: float, delay: float, residual: bool = False
+               ) -> bool:
+        """Whether joint ``jn`` is stable at every pose and inertia scale, the least friction
+        and the gravity stiffness (``residual``: the model's error in it, ``u`` times it)."""
+        scales = (1.0 + self.u, 1.0 / (1.0 + self.u))
+        for p, sc in itertools.product(range(self.jd.shape[0]), scales):
+            k = self.kdiag[p, jn]
+            for kk in [self.u * abs(k), -self.u * abs(k)] if residual else [float(k * sc)]:
+                a = loop_matrices(self.jd[p, jn] * sc, self.fric_lo[jn], kk, kp, kd,
+                                  self.period, delay, self.velocity, self.alpha)[0]
+                if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
+                    return False
+        return True
+
+    def corners(self, n: int) -> Iterator[tuple[int, int, float, float]]:
+        """Each joint, pose and corner (inertia scale, friction) checked, the model's first."""
+        scales = (1.0 + self.u, 1.0 / (1.0 + self.u))
+        for jn, p in itertools.product(range(n), range(self.jd.shape[0])):
+            lo, hi = self.fric_lo[jn], self.fric[jn]
+            yield from [(jn, p, 1.0, lo)] + [(jn, p, s, b) for s in scales for b in (lo, hi)]
+
+    def margin(self, jn: int, kp: float, kd: float) -> float:
+        """Factor on ``kp, kd`` at which joint ``jn`` loses stability (100 at most)."""
+        # At the lightest corner: the one a stiffer PD destabilises first.
+        p, u = int(np.argmin(self.jd[:, jn])), self.u
+        for gm in np.geomspace(1.0, 100.0, 60):
+            a = loop_matrices(self.jd[p, jn] / (1 + u), self.fric_lo[jn],
+                              self.kdiag[p, jn] / (1 + u), kp * gm, kd * gm, self.period,
+                              self.delay, self.velocity, self.alpha)[0]
+            if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
+                return float(gm)
+        return 100.0
+
+    def law_h(self, kp: FloatArray, kd: FloatArray) -> FloatArray:
+        """The model law's H per joint and pose on :data:`_W` (complex): what it makes of
+        the feedback, through its nominal inverse model."""
+        h = np.ones((self.jd.shape[1], self.jd.shape[0], len(_W)), complex)
+        T, z1, d1 = self.period, np.exp(-1j * _W), 1j * np.sin(_W) / self.period  # noqa: N806
+        if self.velocity == "filtered":
+            a = self.alpha
+            fb_of_e = kp[:, None] + kd[:, None] * (1 - a) * (1 - z1) / T / (1 - a * z1)
+        else:
+            fb_of_e = kp[:, None] + kd[:, None] * (1 - z1) / T
+        lead = np.exp(1j * _W * (0.5 + self.delay * self.rate))
+        for jn, p in np.ndindex(*h.shape[:2]):
+            damp = self.ddiag[p, jn] + self.fric_lo[jn] + kd[jn]  # the law's, friction_min in
+            inv = self.jd[p, jn] * d1**2 + damp * d1 + self.kdiag[p, jn] + kp[jn]
+            h[jn, p] = inv / fb_of_e[jn] * lead
+        return h
+
+    @classmethod
+    def of(cls, cfg: Config, model: RobotModel, ref: ReferenceTable, count: int) -> _Loops:
+        """The loops of ``cfg`` with ``model`` (the nominal) at ``count`` poses along ``ref``."""
+        c, dz, rate = cfg.controller, cfg.design, float(cfg.trial.rate)
+        T = 1.0 / rate  # noqa: N806
+        modelled, fric = np.asarray(cfg.robot.viscous, float), np.asarray(dz.friction, float)
+        lin = linearise(model, _poses(ref, count))
+        return cls(rate, T, float(dz.delay), float(dz.mass_uncertainty), c.velocity,
+                   math.exp(-2 * math.pi * c.velocity_cutoff * T), modelled,
+                   np.minimum(np.asarray(dz.friction_min, float), fric) + modelled,
+                   fric + modelled, np.einsum("tii->ti", lin.mass),
+                   np.einsum("tii->ti", lin.stiffness), np.einsum("tii->ti", lin.damping))
+
+
+def _pd_lines(cfg: Config, model: RobotModel, lp: _Loops, rho: FloatArray,
+              margin: FloatArray) -> list[str]:
+    """The check's heading and a line per joint: its inertia, spectral radius, gain margin."""
+    u, modelled, arm = lp.u, lp.modelled, np.asarray(cfg.robot.armature, float)
+    lines = [
+        f"design check: PD at {lp.rate:g} Hz ({lp.velocity} velocity), delay "
+        f"{lp.delay * 1e3:g} ms, inertia x/÷ {1 + u:g}, unmodelled viscous friction "
+        f"{(lp.fric_lo - modelled).min():g}..{(lp.fric - modelled).max():g} N·m·s/rad"
+        + (f" over the model's {'/'.join(f'{b:g}' for b in modelled)}" if modelled.any()
+           else "")]
+    for jn, name in enumerate(model.joints):
+        jd = lp.jd[:, jn]
+        lines.append(
+            f"  {name}: J {jd.min():.3g}..{jd.max():.3g} kg·m² (armature "
+            f"{arm[jn]:g}), spectral radius {rho[jn]:.4f}, gain margin "
+            f"{'>100' if margin[jn] >= 100 else f'{margin[jn]:.2g}'}x")
+    return lines
+
+
 def design_check(cfg: Config, model: RobotModel, ref: ReferenceTable,
                  strict: bool = True, margins: bool = True) -> DesignReport:
     """Check the PD loop and the law of ``cfg`` along ``ref`` with ``model`` (the nominal).
@@ -168,84 +269,66 @@ def design_check(cfg: Config, model: RobotModel, ref: ReferenceTable,
 
     With ``margins=False`` the gain margins are not searched (the law only needs its Q).
     """
-    c, lc, dz = cfg.controller, cfg.learning, cfg.design
-    rate = float(cfg.trial.rate)
-    T, delay, u = 1.0 / rate, float(dz.delay), float(dz.mass_uncertainty)  # noqa: N806
+    c, lc, n, lp = cfg.controller, cfg.learning, model.n, _Loops.of(cfg, model, ref, 12)
+    law, gamma = lc.law, float(lc.gamma)
     kp, kd = np.asarray(c.kp, float), np.asarray(c.kd, float)
-    # the model's own viscous friction (robot.viscous) is there at every corner
-    modelled = np.asarray(cfg.robot.viscous, float)
-    fric = np.asarray(dz.friction, float)
-    fric_lo = np.minimum(np.asarray(dz.friction_min, float), fric) + modelled
-    fric = fric + modelled
-    alpha = math.exp(-2 * math.pi * c.velocity_cutoff * T)
-    lin = linearise(model, _poses(ref))
-    jd = np.einsum("tii->ti", lin.mass)
-    kdiag, ddiag = np.einsum("tii->ti", lin.stiffness), np.einsum("tii->ti", lin.damping)
-    scales = (1.0 + u, 1.0 / (1.0 + u))
-    n, law, gamma = model.n, lc.law, float(lc.gamma)
-    rho, margin = np.zeros(n), np.zeros(n)
+    rho = np.zeros(n)
     worst = np.zeros((n, len(_W)))  # max over poses and corners of |1 + gamma H G|
     nominal = np.zeros((n, len(_W)))  # the same for the model itself (friction_min)
     loops: list[tuple[FloatArray, bool]] = []  # model law: (gamma H G, nominal?) per corner
-    z1 = np.exp(-1j * _W)
-    d1 = 1j * np.sin(_W) / T
-    if c.velocity == "filtered":
-        fb_of_e = kp[:, None] + kd[:, None] * (1 - alpha) * (1 - z1) / T / (1 - alpha * z1)
-    else:
-        fb_of_e = kp[:, None] + kd[:, None] * (1 - z1) / T
-    lead = np.exp(1j * _W * (0.5 + delay * rate))
-    for jn in range(n):
-        for p in range(jd.shape[0]):
-            jn_p, k_p = jd[p, jn], kdiag[p, jn]
-            h = np.ones(len(_W), complex)
-            if law == "model":
-                damp = ddiag[p, jn] + fric_lo[jn] + kd[jn]  # the law's, friction_min in
-                inv = jn_p * d1**2 + damp * d1 + k_p + kp[jn]
-                h = inv / fb_of_e[jn] * lead
-            for s, bb in [(1.0, fric_lo[jn])] + [(s, b) for s in scales
-                                                 for b in (fric_lo[jn], fric[jn])]:
-                a, bw, kz = loop_matrices(jn_p * s, bb, k_p * s, kp[jn], kd[jn], T,
-                                          delay, c.velocity, alpha)
-                rho[jn] = max(rho[jn], float(np.max(np.abs(np.linalg.eigvals(a)))))
-                hg = gamma * h * _response(a, bw, kz)
-                if law == "model":
-                    loops.append((hg, s == 1.0 and bb == fric_lo[jn]))
-                val = np.abs(1 + hg)
-                worst[jn] = np.maximum(worst[jn], val)
-                if s == 1.0:
-                    nominal[jn] = np.maximum(nominal[jn], val)
-        # Gain margin at the lightest corner (the one a stiffer PD destabilises first).
-        p = int(np.argmin(jd[:, jn]))
-        margin[jn] = 100.0
-        for gm in np.geomspace(1.0, 100.0, 60) if margins else ():
-            a = loop_matrices(jd[p, jn] / (1 + u), fric_lo[jn], kdiag[p, jn] / (1 + u),
-                              kp[jn] * gm, kd[jn] * gm, T, delay, c.velocity, alpha)[0]
-            if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
-                margin[jn] = float(gm)
-                break
-    rep = DesignReport(rho, margin)
-    rep.lines.append(
-        f"design check: PD at {rate:g} Hz ({c.velocity} velocity), delay "
-        f"{delay * 1e3:g} ms, inertia x/÷ {1 + u:g}, unmodelled viscous friction "
-        f"{(fric_lo - modelled).min():g}..{(fric - modelled).max():g} N·m·s/rad"
-        + (f" over the model's {'/'.join(f'{b:g}' for b in modelled)}" if modelled.any()
-           else ""))
-    arm = np.asarray(cfg.robot.armature, float)
-    for jn, name in enumerate(model.joints):
-        rep.lines.append(
-            f"  {name}: J {jd[:, jn].min():.3g}..{jd[:, jn].max():.3g} kg·m² (armature "
-            f"{arm[jn]:g}), spectral radius {rho[jn]:.4f}, gain margin "
-            f"{'>100' if margin[jn] >= 100 else f'{margin[jn]:.2g}'}x")
+    # H: what the law makes of the feedback; 1 but for the model law
+    h = lp.law_h(kp, kd) if law == "model" else np.ones((n, lp.jd.shape[0], len(_W)), complex)
+    for jn, p, s, bb in lp.corners(n):
+        a, bw, kz = loop_matrices(lp.jd[p, jn] * s, bb, lp.kdiag[p, jn] * s, kp[jn], kd[jn],
+                                  lp.period, lp.delay, lp.velocity, lp.alpha)
+        rho[jn] = max(rho[jn], float(np.max(np.abs(np.linalg.eigvals(a)))))
+        hg = gamma * h[jn, p] * _response(a, bw, kz)
+        if law == "model":
+            loops.append((hg, s == 1.0 and bb == lp.fric_lo[jn]))
+        val = np.abs(1 + hg)
+        worst[jn] = np.maximum(worst[jn], val)
+        if s == 1.0:
+            nominal[jn] = np.maximum(nominal[jn], val)
+    margin = np.array([lp.margin(jn, kp[jn], kd[jn]) if margins else 100.0
+                       for jn in range(n)], dtype=float)
+    rep = DesignReport(rho, margin, lines=_pd_lines(cfg, model, lp, rho, margin))
     bad = np.flatnonzero(rho >= 1.0)
     if strict and bad.size:
-        j = int(bad[0])
+        j, rate = int(bad[0]), lp.rate
         raise IlcConfigError(
             "controller.kd", c.kd,
             f"PD loop unstable at {rate:g} Hz on {model.joints[j]} (spectral radius "
-            f"{rho[j]:.3f} with J down to {jd[:, j].min() / (1 + u):.3g} kg·m²): lower "
+            f"{rho[j]:.3f} with J down to {lp.jd[:, j].min() / (1 + lp.u):.3g} kg·m²): lower "
             "controller.kp/kd, raise trial.rate, or state the gearbox's robot.armature")
-    _law_lines(rep, cfg, worst.max(axis=0), nominal.max(axis=0), loops, rate, strict)
+    _law_lines(rep, cfg, worst.max(axis=0), nominal.max(axis=0), loops, lp.rate, strict)
     return rep
+
+
+def _model_cutoff(loops: list[tuple[FloatArray, bool]], cap: float, rate: float, order: int,
+                  target: float) -> tuple[float, FloatArray, FloatArray, bool]:
+    """The model law's Q cut-off, its ``|1 + gamma Q H G|`` over the uncertainty and for the
+    model, and whether that cut-off meets ``target`` over the whole uncertainty."""
+    hgs, is_nom = np.array([hg for hg, _ in loops]), np.array([flag for _, flag in loops])
+
+    def curves(f: float) -> tuple[FloatArray, FloatArray, float, float]:
+        q = _q_gain(f, rate, order)
+        vals = np.abs(1 + _q_gain(pre_cutoff(f, rate), rate, order) * hgs)
+        w, w_nom = vals.max(axis=0), vals[is_nom].max(axis=0)
+        return w, w_nom, float(np.max(q * w)), float(np.max(q * w_nom))
+
+    # Highest cut-off first: the first to meet the target over the uncertainty wins,
+    # else the first that meets it for the model itself, else the lowest candidate.
+    cands = [float(f) for f in np.geomspace(0.2, cap, 40)[::-1]]
+    found = fallback = None
+    for f in cands:
+        w, w_nom, f_all, f_model = curves(f)
+        if f_all <= target:
+            found = (f, w, w_nom)
+            break
+        if fallback is None and f_model <= target:
+            fallback = (f, w, w_nom)
+    fc, mx, nom = found or fallback or (cands[-1], *curves(cands[-1])[:2])
+    return fc, mx, nom, found is not None
 
 
 def _law_lines(rep: DesignReport, cfg: Config, mx: FloatArray, nom: FloatArray,
@@ -253,9 +336,8 @@ def _law_lines(rep: DesignReport, cfg: Config, mx: FloatArray, nom: FloatArray,
     """The law's convergence factor over the uncertainty (``mx``) and for the model (``nom``),
     each the worst joint's ``|1 + gamma H G|`` on :data:`_W`; for the model law, whose error
     estimate goes through Q too, ``|1 + gamma Q H G|`` from each corner's ``loops``."""
-    lc, dz = cfg.learning, cfg.design
+    lc = cfg.learning
     law, order = lc.law, int(lc.q_order)
-    target = 1.0 - float(dz.margin)
     f_hz = _W * rate / (2 * np.pi)
     if law == "paper":
         over = f_hz[mx >= 1.0]
@@ -271,29 +353,8 @@ def _law_lines(rep: DesignReport, cfg: Config, mx: FloatArray, nom: FloatArray,
     cap = min(float(lc.q_cutoff), 0.45 * rate)
     fc, robust_ok = cap, True
     if law == "model":
-        hgs = np.array([hg for hg, _ in loops])
-        is_nom = np.array([flag for _, flag in loops])
-
-        def curves(f: float) -> tuple[FloatArray, FloatArray, float, float]:
-            q = _q_gain(f, rate, order)
-            vals = np.abs(1 + _q_gain(pre_cutoff(f, rate), rate, order) * hgs)
-            w, w_nom = vals.max(axis=0), vals[is_nom].max(axis=0)
-            return w, w_nom, float(np.max(q * w)), float(np.max(q * w_nom))
-
-        # Highest cut-off first: the first to meet the target over the uncertainty wins,
-        # else the first that meets it for the model itself, else the lowest candidate.
-        cands = [float(f) for f in np.geomspace(0.2, cap, 40)[::-1]]
-        found = None
-        fallback = None
-        for f in cands:
-            w, w_nom, f_all, f_model = curves(f)
-            if f_all <= target:
-                found = (f, w, w_nom)
-                break
-            if fallback is None and f_model <= target:
-                fallback = (f, w, w_nom)
-        robust_ok = found is not None
-        fc, mx, nom = found or fallback or (cands[-1], *curves(cands[-1])[:2])
+        fc, mx, nom, robust_ok = _model_cutoff(loops, cap, rate, order,
+                                               1.0 - float(cfg.design.margin))
     q = _q_gain(fc, rate, order)
     rep.factor, rep.q_cutoff = float(np.max(q * mx)), fc
     f_nom = float(np.max(q * nom))
@@ -383,6 +444,22 @@ class LatencyBudget:
 _BRAKE_SCALES = (1.0, 0.71, 0.5, 0.35, 0.25, 0.18, 0.125)
 
 
+def _tolerance(lp: _Loops, jn: int, gains: list[tuple[FloatArray, FloatArray]]) -> float:
+    """The largest delay [s] joint ``jn`` stays stable with under each of ``gains``."""
+    worst = 0.1  # s: a search ceiling far above any PD through a graph
+    for kp, kd in gains:
+        if not lp.stable(jn, kp[jn], kd[jn], 0.0):
+            return 0.0
+        lo, hi = 0.0, worst
+        if lp.stable(jn, kp[jn], kd[jn], hi):
+            continue
+        for _ in range(12):  # bisection on the spectral radius
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if lp.stable(jn, kp[jn], kd[jn], mid) else (lo, mid)
+        worst = lo
+    return worst
+
+
 def latency_budget(cfg: Config, model: RobotModel, ref: ReferenceTable
                    ) -> LatencyBudget:
     """The delay the PD and hold loops of ``cfg`` tolerate along ``ref``, and the brake.
@@ -391,69 +468,26 @@ def latency_budget(cfg: Config, model: RobotModel, ref: ReferenceTable
     at the worst corner of ``design.mass_uncertainty``, the least friction stated), and the
     tolerance is found by bisection on its spectral radius.
     """
-    c, s, dz = cfg.controller, cfg.safety, cfg.design
-    rate = float(cfg.trial.rate)
-    T, u = 1.0 / rate, float(dz.mass_uncertainty)  # noqa: N806
-    velocity = c.velocity
-    alpha = math.exp(-2 * math.pi * c.velocity_cutoff * T)
-    fric = np.minimum(np.asarray(dz.friction_min, float), np.asarray(dz.friction, float)) \
-        + np.asarray(cfg.robot.viscous, float)
-    lin = linearise(model, _poses(ref, 6))
-    jd, kdiag = np.einsum("tii->ti", lin.mass), np.einsum("tii->ti", lin.stiffness)
-    corners = [(sc, p) for p in range(jd.shape[0]) for sc in (1.0 + u, 1.0 / (1.0 + u))]
-
-    def stable(jn: int, kp: float, kd: float, delay: float, k_of: Callable[[int, float],
-               list[float]]) -> bool:
-        for sc, p in corners:
-            for k in k_of(p, sc):
-                a = loop_matrices(jd[p, jn] * sc, fric[jn], k, kp, kd, T, delay, velocity,
-                                  alpha)[0]
-                if np.max(np.abs(np.linalg.eigvals(a))) >= 1.0:
-                    return False
-        return True
-
-    n = model.n
+    c, s, lp = cfg.controller, cfg.safety, _Loops.of(cfg, model, ref, 6)
     gains = [(np.asarray(c.kp, float), np.asarray(c.kd, float)),
              (np.asarray(s.hold_kp, float), np.asarray(s.hold_kd, float))]
-    tol = np.zeros(n)
-    for jn in range(n):
-        def physical(p: int, sc: float, jn: int = jn) -> list[float]:
-            return [float(kdiag[p, jn] * sc)]
-        worst = 0.1  # s: a search ceiling far above any PD through a graph
-        for kp, kd in gains:
-            if not stable(jn, kp[jn], kd[jn], 0.0, physical):
-                worst = 0.0
-                break
-            lo, hi = 0.0, worst
-            if stable(jn, kp[jn], kd[jn], hi, physical):
-                continue
-            for _ in range(12):
-                mid = 0.5 * (lo + hi)
-                lo, hi = (mid, hi) if stable(jn, kp[jn], kd[jn], mid, physical) else (lo, mid)
-            worst = lo
-        tol[jn] = worst
-    known = float(dz.delay) + T
+    tol = np.array([_tolerance(lp, jn, gains) for jn in range(model.n)], dtype=float)
+    known = lp.delay + lp.period
     # LATENCY_MARGIN: the tolerance is the worst corner's already; a fifth more for what
     # the decoupled model leaves out (the coupling between joints, the arm's own transport).
     derived = LATENCY_MARGIN * max(0.0, float(tol.min()) - known)
     bound = float(s.max_latency) if s.max_latency > 0 else derived
-    # The brake feeds gravity back at the measured pose: what is left is the model's error
-    # in it, either sign, u times the stiffness at most.
-    hkp, hkd = gains[1]
-    brake_delay = float(s.brake_delay)
+    (hkp, hkd), brake_delay = gains[1], float(s.brake_delay)
     scale = _BRAKE_SCALES[-1]
-    def residual(jn: int) -> Callable[[int, float], list[float]]:
-        return lambda p, sc: [u * abs(kdiag[p, jn]), -u * abs(kdiag[p, jn])]
-
-    for cand in _BRAKE_SCALES:
-        if all(stable(jn, hkp[jn] * cand**2, hkd[jn] * cand, d, residual(jn))
-               for jn in range(n) for d in (0.0, brake_delay)):
+    for cand in _BRAKE_SCALES:  # gravity fed back: only the model's error in it is left
+        if all(lp.stable(jn, hkp[jn] * cand**2, hkd[jn] * cand, d, residual=True)
+               for jn in range(model.n) for d in (0.0, brake_delay)):
             scale = cand
             break
-    lines = [f"loop delay: the PD and hold loops at {rate:g} Hz stay stable up to "
+    lines = [f"loop delay: the PD and hold loops at {lp.rate:g} Hz stay stable up to "
              + "/".join(f"{1e3 * t:.1f}" for t in tol) + " ms; less design.delay "
-             f"{1e3 * dz.delay:g} ms and one {1e3 * T:g} ms controller cycle, the "
-             f"graph may take {1e3 * bound:.2f} ms from a state to its command"
+             f"{1e3 * cfg.design.delay:g} ms and one {1e3 * lp.period:g} ms controller cycle, "
+             f"the graph may take {1e3 * bound:.2f} ms from a state to its command"
              + (" (safety.max_latency)" if s.max_latency > 0 else " (0.8 of the rest)")
              + f"; the brake: gravity plus {scale:g}x the hold's bandwidth (kp "
              + "/".join(f"{x:.3g}" for x in hkp * scale**2) + ", kd "

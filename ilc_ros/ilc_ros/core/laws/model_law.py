@@ -203,7 +203,8 @@ class ModelLaw(LearningLaw):
         if self.lead:
             idx = np.arange(d.shape[0], dtype=np.float64)
             d = np.column_stack([np.interp(idx + self.lead, idx, col) for col in d.T])
-        return d
+        out: FloatArray = d
+        return out
 
     def _update(self, tau_ilc: FloatArray, tau_fb: FloatArray) -> FloatArray:
         ref, lin, q = self.prepared(tau_ilc.shape[0])

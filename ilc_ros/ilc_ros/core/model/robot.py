@@ -238,7 +238,8 @@ class RobotModel:
     def _from_pin(self, y: FloatArray) -> FloatArray:
         if self._identity:
             return np.array(y, dtype=float)
-        return np.asarray(y, dtype=float)[self._idx]
+        out: FloatArray = np.asarray(y, dtype=float)[self._idx]
+        return out
 
     # -- dynamics -------------------------------------------------------------------------
     def rnea(self, q: FloatArray, v: FloatArray, a: FloatArray) -> FloatArray:

@@ -73,7 +73,9 @@ def link_inertia(link: ET.Element) -> pin.Inertia:
     mass_el = inertial.find("mass")
     mass = float(mass_el.get("value", "0")) if mass_el is not None else 0.0
     i_el = inertial.find("inertia")
-    g = (lambda k: float(i_el.get(k, "0"))) if i_el is not None else (lambda k: 0.0)
+    def g(k: str) -> float:
+        return float(i_el.get(k, "0")) if i_el is not None else 0.0
+
     tensor = np.array([[g("ixx"), g("ixy"), g("ixz")], [g("ixy"), g("iyy"), g("iyz")],
                        [g("ixz"), g("iyz"), g("izz")]])
     return _origin(inertial).act(pin.Inertia(mass, np.zeros(3), tensor))

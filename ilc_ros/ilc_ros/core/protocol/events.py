@@ -66,12 +66,16 @@ class Prepare(Event):
 
 @dataclass(frozen=True)
 class Ready(Event):
+    """A node is ready for trial ``trial`` (the plant, the recorder ...)."""
+
     KIND: ClassVar[str] = "ready"
     node: str = ""
 
 
 @dataclass(frozen=True)
 class Start(Event):
+    """Trial ``trial`` runs on the grid ``start_ns + i * period_ns``, i < n_samples."""
+
     KIND: ClassVar[str] = "start"
     start_ns: int = 0
     n_samples: int = 0
@@ -85,6 +89,8 @@ class Start(Event):
 
 @dataclass(frozen=True)
 class Started(Event):
+    """The plant took the start: its first sample is out."""
+
     KIND: ClassVar[str] = "started"
 
 
@@ -97,6 +103,7 @@ class PlantDone(Event):
     stats: dict[str, Any] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
+        """The JSON object on the wire, the figures flat beside the kind."""
         out: dict[str, Any] = {"event": self.KIND, "trial": self.trial}
         if self.status is not None:
             out["status"] = self.status
@@ -118,6 +125,8 @@ class End(Event):
 
 @dataclass(frozen=True)
 class Learned(Event):
+    """The ILC node computed trial ``trial``'s update (``crc`` of it)."""
+
     KIND: ClassVar[str] = "learned"
     crc: int = 0
     missing: int = 0
@@ -137,6 +146,8 @@ class Fault(Event):
 
 @dataclass(frozen=True)
 class Recorded(Event):
+    """The recorder closed trial ``trial``'s bag at ``path``."""
+
     KIND: ClassVar[str] = "recorded"
     path: str = ""
     counts: str = "{}"  #: JSON of the per-topic message counts
@@ -155,6 +166,8 @@ class Abort(Event):
 
 @dataclass(frozen=True)
 class Shutdown(Event):
+    """The run is over: every node exits."""
+
     KIND: ClassVar[str] = "shutdown"
 
 

@@ -1,5 +1,5 @@
-"""Homing a real arm between trials: the paper's assumption A2 (each trial starts at q_d(0),
-at rest) on an arm with no reset service.
+"""Homing a real arm between trials: the paper's reset assumption (each trial starts at
+q_d(0), at rest) on an arm with no reset service.
 
 A quintic move from where the arm is to the trial's first pose (q_d(0), or where its
 run-up starts: ``trial.run_up``), with zero velocity and acceleration at
@@ -19,6 +19,7 @@ from ilc_ros.core.checks import FloatArray, as_vector
 from ilc_ros.core.config import Config
 from ilc_ros.core.errors import IlcConfigError
 from ilc_ros.core.metrics import score
+from ilc_ros.core.protocol.limits import HOMING_ATTEMPTS
 from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.core.trajectory import Knots
 from ilc_ros.core.trial import interpolate, locate
@@ -93,7 +94,7 @@ class SettleMonitor:
 
 
 class HardwarePhase:
-    """Homing to q_d(0) (assumption A2 on an arm with no reset) and off-grid scoring.
+    """Homing to q_d(0) (the reset assumption, on an arm with no reset) and off-grid scoring.
 
     Parameters
     ----------
@@ -106,7 +107,7 @@ class HardwarePhase:
     def __init__(self, exp: Experiment, cfg: Config) -> None:
         self.exp = exp
         self.hw = cfg.hardware
-        self.knot_ns = round(1e9 / float(cfg.trial.reference_rate))
+        self.knot_ns = cfg.knot_ns
         self.latest: tuple[int, FloatArray, FloatArray] | None = None
         self.homing = False
         self.homed = False
@@ -131,14 +132,14 @@ class HardwarePhase:
         return True
 
     def next_trial(self) -> None:
-        """A new trial of the run: it is homed for afresh, with three attempts again."""
+        """A new trial of the run: it is homed for afresh, with every attempt again."""
         self.homed, self.attempts, self.late_starts = False, 0, 0
 
     def next_start_ns(self) -> int:
         """Stamp [ns] of the phase announced next: the latest sample's plus ``start_lead``,
         doubled per late announcement of this trial."""
         assert self.latest is not None  # a phase is planned from a sample
-        return self.latest[0] + round(self.hw.start_lead * 1e9) * 2 ** self.late_starts
+        return int(self.latest[0] + round(self.hw.start_lead * 1e9) * 2 ** self.late_starts)
 
     def late(self, k: int, start_ns: int) -> str | None:
         """Everyone is ready for phase k stamped ``start_ns`` [ns]: None to start it, or why
@@ -159,8 +160,9 @@ class HardwarePhase:
 
     def gave_up(self, k: int) -> str | None:
         """Why trial k cannot go on (three homing moves, or too many late readies), or None."""
-        if not self.homed and self.attempts >= 3:
-            return f"trial {k}: the arm did not settle at the trial's first pose in 3 moves"
+        if not self.homed and self.attempts >= HOMING_ATTEMPTS:
+            return (f"trial {k}: the arm did not settle at the trial's first pose in "
+                    f"{HOMING_ATTEMPTS} moves")
         if self.late_starts > LATE_STARTS:
             return (f"trial {k}: the controllers were ready too late for its start "
                     f"{LATE_STARTS + 1} times: raise hardware.start_lead")

@@ -181,7 +181,7 @@ def check_interfaces(cfg: Config) -> bool:
     if "position" not in ci or not set(ci) <= {"position", "effort"}:
         raise IlcConfigError("hardware.command_interfaces", ci,
                              "expected [position] or [position, effort]")
-    topic = str(cfg.hardware.trajectory_topic)
+    topic = cfg.hardware.trajectory_topic
     if not topic.startswith("/") or " " in topic:
         raise IlcConfigError("hardware.trajectory_topic", topic, "expected an absolute name")
     return "effort" in ci
@@ -201,7 +201,7 @@ class ReferenceLearner:
         self.exp = exp
         lc, sc = exp.cfg.learning, exp.cfg.safety
         self.qfilter = QFilter(lc.q_cutoff, exp.rate, lc.q_order)
-        margin = float(sc.limit_margin)
+        margin = sc.limit_margin
         self.bounds = (exp.model.lower + margin, exp.model.upper - margin)
         self.law: ReferenceLaw | None = None
         self.design: dict[str, Any] = {}
@@ -228,7 +228,7 @@ class ReferenceLearner:
             model = identify_servo(exp.ref.q + memory, q, exp.period)
             self.law, rho = design_reference_law(
                 exp.ref.q, exp.period, lc.gamma, lc.reference_lead,
-                lc.reference_design, self.qfilter, np.asarray(lc.reference_limit),
+                lc.reference_design, self.qfilter, lc.reference_limit,
                 *self.bounds, model)
             self.design = {"trial": trial, "design": lc.reference_design,
                            "gain": self.law.gain.tolist(),
@@ -247,7 +247,7 @@ class EffortLearner:
         self.exp = exp
         self.law = exp.make_law()
         c = exp.cfg.controller
-        self.kp, self.kd = np.asarray(c.kp), np.asarray(c.kd)
+        self.kp, self.kd = c.kp, c.kd
         self.design: dict[str, Any] = {}
 
     def points(self, memory: FloatArray, start_ns: int) -> Points:

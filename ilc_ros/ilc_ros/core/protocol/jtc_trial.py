@@ -13,17 +13,17 @@ longer than ``safety.watchdog_timeout``, sends a hold (the current position, now
 once and aborts the trial; its memory plays again.
 
 :class:`TrajectoryTrials` is driven by three calls (a sample, a timer tick, an answer
-from the recorder) and returns what to do as ``(kind, payload)`` actions, which the node
-turns into messages: ``send`` (a :class:`~ilc_ros.core.protocol.jtc_plan.Points`),
-``build`` (the trial's points, to be sent by ``stamp_send`` with ``header.stamp`` [ns]),
-``reference`` (start [ns]: publish the reference and the memory), ``event`` ((kind,
-fields)), ``trial`` (a :class:`TrialResult`) and ``done`` ((exit code, reason)).
+from the recorder) and returns what to do as typed actions, which the node turns into
+messages: the sequencer's :class:`~ilc_ros.core.protocol.actions.Send` (a trial event),
+:class:`~ilc_ros.core.protocol.actions.Log`,
+:class:`~ilc_ros.core.protocol.actions.PublishPhase` and
+:class:`~ilc_ros.core.protocol.actions.Finish`, and this protocol's own
+:class:`SendPoints`, :class:`BuildTrial`, :class:`SendTrial` and :class:`TrialDone`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -32,6 +32,19 @@ from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.laws.learning import MemoryBook
 from ilc_ros.core.laws.reference_ilc import resample
 from ilc_ros.core.metrics import score
+from ilc_ros.core.protocol.actions import (
+    BuildTrial,
+    Finish,
+    JtcAction,
+    Log,
+    PublishPhase,
+    Send,
+    SendPoints,
+    SendTrial,
+    TrialDone,
+    TrialResult,
+)
+from ilc_ros.core.protocol.events import End, Prepare, Start
 from ilc_ros.core.protocol.homing import SettleMonitor
 from ilc_ros.core.protocol.jtc_plan import (
     EffortLearner,
@@ -39,28 +52,14 @@ from ilc_ros.core.protocol.jtc_plan import (
     hold_points,
     homing_points,
 )
+from ilc_ros.core.protocol.limits import HOMING_ATTEMPTS, RECORD_TIMEOUT, RESEND
 from ilc_ros.core.sim.experiment import Experiment
 
-__all__ = ["TrajectoryTrials", "TrialResult", "HOMING_ATTEMPTS"]
+__all__ = ["TrajectoryTrials"]
 
-Action = tuple[str, Any]
-HOMING_ATTEMPTS = 3
-RESEND = 1.0  # s between repeats of an unanswered prepare
-RECORD_TIMEOUT = 30.0  # s for the recorder to close a bag
 CLOCK_AGREE = 5.0  # s: the arm's stamps and the wall clock are one clock (see arm_now)
 
 
-@dataclass
-class TrialResult:
-    """One finished trial: what the summary stores and the next memory."""
-
-    index: int
-    rmse: FloatArray
-    max_error: FloatArray
-    samples: int
-    status: str
-    memory_next: FloatArray
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 class TrajectoryTrials:
@@ -90,7 +89,7 @@ class TrajectoryTrials:
         self.hw, self.cfg = exp.cfg.hardware, exp.cfg
         self.iterations, self.k, self.wait_recorder = iterations, first, wait_recorder
         self.envelope = exp.make_envelope()
-        self.watchdog = float(exp.cfg.safety.watchdog_timeout)
+        self.watchdog = exp.cfg.safety.watchdog_timeout
         self.phase = "wait"
         self.since = self.last_recv = self.last_send = self.checked = 0.0
         self.latest: tuple[int, FloatArray, FloatArray] | None = None
@@ -103,7 +102,7 @@ class TrajectoryTrials:
 
     # -- inputs -----------------------------------------------------------------------------
     def on_sample(self, now: float, ns: int, q: FloatArray,
-                  v: FloatArray | None) -> list[Action]:
+                  v: FloatArray | None) -> list[JtcAction]:
         """An admitted ``/joint_states`` sample: stamp [ns], q [rad], v [rad/s] (None: the
         arm reports none; differentiated from the last sample); ``now`` [s] is the
         receiver's monotonic clock (the watchdog's)."""
@@ -124,7 +123,7 @@ class TrajectoryTrials:
                 err, speed = self.settle.worst(q, v)
                 text = (f"trial {self.k}: homing did not settle (error {err:.4f} rad, "
                         f"speed {speed:.4f} rad/s)")
-                return [("event", ("log", {"text": text})), *self._home(now)]
+                return [Log("warn", text), *self._home(now)]
         if self.phase == "running" and ns < self.start_ns:
             self.samples = [(ns, q, v)]  # the last before sample 0: interpolation needs it
         elif self.phase == "running":
@@ -137,7 +136,7 @@ class TrajectoryTrials:
                 return self._end()
         return []
 
-    def on_tick(self, now: float) -> list[Action]:
+    def on_tick(self, now: float) -> list[JtcAction]:
         """The timer [s]: the watchdog, resends and timeouts."""
         if self.since == 0.0:  # the first tick: the clocks start now
             self.since = self.last_recv = now
@@ -153,7 +152,7 @@ class TrajectoryTrials:
             if self.phase == "running":
                 return self._abort(why)
             self.phase = "wait"  # home again once samples are back
-            return [self._hold(), ("event", ("log", {"text": f"homing stopped: {why}"}))]
+            return [self._hold(), Log("warn", f"homing stopped: {why}")]
         if self.phase == "preparing":
             limit = self.cfg.graph.ready_timeout
             if now - self.since > limit:
@@ -170,22 +169,22 @@ class TrajectoryTrials:
             return self._fail("no /joint_states from the arm: cannot home it")
         return []
 
-    def on_ready(self, now: float, trial: int) -> list[Action]:
+    def on_ready(self, now: float, trial: int) -> list[JtcAction]:
         """The recorder is ready for trial ``trial``."""
         return self._start(now) if self.phase == "preparing" and trial == self.k else []
 
-    def on_recorded(self, now: float, trial: int) -> list[Action]:
+    def on_recorded(self, now: float, trial: int) -> list[JtcAction]:
         """The recorder closed trial ``trial``'s bag."""
         return self._next(now) if self.phase == "recording" and trial == self.k else []
 
     # -- steps ------------------------------------------------------------------------------
-    def _hold(self) -> Action:
+    def _hold(self) -> SendPoints:
         assert self.latest is not None
         q = self.latest[1]
         grav = self.exp.model.gravity(q) if isinstance(self.learner, EffortLearner) else None
-        return ("send", hold_points(q, grav))
+        return SendPoints(hold_points(q, grav))
 
-    def _home(self, now: float) -> list[Action]:
+    def _home(self, now: float) -> list[JtcAction]:
         self.attempts += 1
         if self.attempts > HOMING_ATTEMPTS:
             return self._fail(f"trial {self.k}: the arm did not settle at its start in "
@@ -199,21 +198,22 @@ class TrajectoryTrials:
         self.phase, self.since = "homing", now
         # Stamp 0 (start at the JTC's next update): a homing move can never be rejected
         # as ending in the past after a stall; settling is timed from our estimate.
-        return [("send", homing_points(self.exp, self.latest[1], target, self.hw.home_time,
-                                       0, self.learner.home_effort(memory)))]
+        return [SendPoints(homing_points(self.exp, self.latest[1], target, self.hw.home_time,
+                                         0, self.learner.home_effort(memory)))]
 
-    def _prepare_event(self) -> Action:
-        return ("event", ("prepare", {"n_samples": self.exp.n_samples,
-                                      "period_ns": self.exp.period_ns}))
+    def _prepare_event(self) -> Send:
+        return Send(Prepare(self.k, n_samples=self.exp.n_samples,
+                            period_ns=self.exp.period_ns))
 
-    def _prepare(self, now: float) -> list[Action]:
+    def _prepare(self, now: float) -> list[JtcAction]:
         self.phase, self.since, self.last_send = "preparing", now, now
         # Built now, stamped at the start: a 2,000-point message takes 70 ms to build
         # (seconds on a loaded machine), which must not eat the start's lead.
-        out = [("build", self.learner.points(self.book.memory, 0)), self._prepare_event()]
+        out: list[JtcAction] = [BuildTrial(self.learner.points(self.book.memory, 0)),
+                                self._prepare_event()]
         return out if self.wait_recorder else [*out, *self._start(now)]
 
-    def _start(self, now: float) -> list[Action]:
+    def _start(self, now: float) -> list[JtcAction]:
         assert self.latest is not None
         self.start_ns = self.arm_now(now) + round((self.hw.start_lead + self.hw.run_up)
                                                   * 1e9)
@@ -221,11 +221,10 @@ class TrajectoryTrials:
         self.phase, self.since = "running", now
         # Homing replaces the trial's trajectory: not before its stop is over.
         self.rest_ns = self.start_ns + self.end_ns + round(self.hw.stop_time * 1e9)
-        return [("stamp_send", self.start_ns - round(self.hw.run_up * 1e9)),
-                ("reference", self.start_ns),
-                ("event", ("start", {"start_ns": self.start_ns,
-                                     "n_samples": self.exp.n_samples,
-                                     "period_ns": self.exp.period_ns}))]
+        return [SendTrial(self.start_ns - round(self.hw.run_up * 1e9)),
+                PublishPhase(self.start_ns, self.exp.knots, self.book.memory),
+                Send(Start(self.k, start_ns=self.start_ns, n_samples=self.exp.n_samples,
+                           period_ns=self.exp.period_ns))]
 
     def arm_now(self, now: float) -> int:
         """The arm's clock now [ns]: the latest stamp plus the time since it came in, or
@@ -244,10 +243,10 @@ class TrajectoryTrials:
             return np.asarray(ref[-1])
         return np.asarray(ref[i] + rem / self.exp.period_ns * (ref[i + 1] - ref[i]))
 
-    def _abort(self, why: str) -> list[Action]:
+    def _abort(self, why: str) -> list[JtcAction]:
         self.abort_reason, self.rest_ns = why, 0
-        return [self._hold(), ("event", ("log", {"text": f"trial {self.k} aborted: {why}; "
-                                                 "holding the arm"})), *self._end()]
+        return [self._hold(), Log("warn", f"trial {self.k} aborted: {why}; holding the arm"),
+                *self._end()]
 
     def grid(self) -> tuple[FloatArray, FloatArray]:
         """The trial's measured q [rad] and v [rad/s] on the grid (N, n), NaN where none."""
@@ -263,7 +262,7 @@ class TrajectoryTrials:
                      exp.period_ns, exp.n_samples, gap)
         return q, v
 
-    def _end(self) -> list[Action]:
+    def _end(self) -> list[JtcAction]:
         q, v = self.grid()
         rmse, max_err, count = score(self.exp.ref.q, q, self.exp.scored_from)
         aborted = self.abort_reason is not None
@@ -280,20 +279,20 @@ class TrajectoryTrials:
         result = TrialResult(self.k, rmse, max_err, count, decision.status, memory, extra)
         self.phase = "recording" if self.wait_recorder else "ended"
         self.since = self.last_recv
-        out: list[Action] = [("trial", result),
-                             ("event", ("end", {"status": decision.status,
-                                                "rmse": rmse.tolist(), "samples": count}))]
+        out: list[JtcAction] = [TrialDone(result),
+                                Send(End(self.k, status=decision.status, rmse=rmse.tolist(),
+                                         samples=count))]
         return out if self.wait_recorder else out + self._next(self.last_recv)
 
-    def _next(self, now: float) -> list[Action]:
+    def _next(self, now: float) -> list[JtcAction]:
         if self.k >= self.iterations:
             self.phase = "done"
-            return [("done", (0, ""))]
+            return [Finish(0)]
         self.k, self.attempts = self.k + 1, 0
         self.phase, self.since = "wait", now  # homing starts at the next sample after rest
         return []
 
-    def _fail(self, why: str) -> list[Action]:
+    def _fail(self, why: str) -> list[JtcAction]:
         self.phase = "done"
         hold = [self._hold()] if self.latest is not None else []
-        return [*hold, ("done", (1, why))]
+        return [*hold, Finish(1, why)]

@@ -27,6 +27,7 @@ from ilc_ros.core.protocol import actions as act
 from ilc_ros.core.protocol import events as evt
 from ilc_ros.core.protocol.actions import Action, Clock, RunStore, State
 from ilc_ros.core.protocol.homing import HardwarePhase
+from ilc_ros.core.protocol.limits import RECORD_TIMEOUT, RESEND
 from ilc_ros.core.sim.experiment import Experiment
 from ilc_ros.core.trajectory import Knots
 
@@ -40,8 +41,6 @@ CONTROLLERS = ("id_controller", "pd_controller", "ilc_controller")
 #: Who must answer 'ready' (the recorder too, when waited for), once its per-sample topics
 #: are connected (core.trial.unmatched); the mixer's commands close the loop.
 FOLLOWERS = (*CONTROLLERS, "effort_mixer")
-RESEND = 1.0  # s between repeats of an unanswered prepare/start/end (volatile events)
-RECORD_TIMEOUT = 30.0  # s for the recorder to close a trial's bag (it waits 10 s at most)
 
 
 class Sequencer:
@@ -65,7 +64,7 @@ class Sequencer:
         self.exp, self.cfg, self.mode, self.store, self.clock = exp, cfg, mode, store, clock
         self.wait_recorder = wait_recorder
         self.needed = set(FOLLOWERS) | ({"bag_recorder"} if wait_recorder else set())
-        self.iterations = int(cfg.trial.iterations)
+        self.iterations = cfg.trial.iterations
         self.book = MemoryBook(exp.make_monitor(), exp.zero_memory())
         self.hw = HardwarePhase(exp, cfg)
         self.k = 0
@@ -261,7 +260,7 @@ class Sequencer:
         self.ready.clear()
 
     def _lead_ns(self, key: str, section: str = "hardware") -> int:
-        return round(getattr(getattr(self.cfg, section), key) * NS)
+        return round(float(getattr(getattr(self.cfg, section), key)) * NS)
 
     def _prepare(self) -> None:
         self.abort_reason = None
@@ -286,7 +285,7 @@ class Sequencer:
         self._goto(State.PREPARING)
 
     def _prepare_homing(self) -> None:
-        """Hardware: a quintic move to q_d(0) and a hold, run as a phase of its own (A2)."""
+        """Hardware: a quintic move to q_d(0) and a hold, run as a phase of its own (the reset)."""
         plan = self.hw.plan_homing()
         if plan is None:
             if self.clock.monotonic() - self.since > self.cfg.graph.ready_timeout:

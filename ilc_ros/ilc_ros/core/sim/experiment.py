@@ -67,10 +67,8 @@ def _set_armature(model: RobotModel, armature: FloatArray) -> None:
 def build_reference(cfg: Config, trajectory: Trajectory, n_samples: int
                     ) -> ReferenceTable:
     """The control-grid table of ``n_samples`` built from the knots, as every node builds it."""
-    period_ns = round(1e9 / float(cfg.trial.rate))
-    knot_ns = round(1e9 / float(cfg.trial.reference_rate))
-    knots = Knots.sample(trajectory, (n_samples - 1) * period_ns, knot_ns)
-    return ReferenceTable.from_knots(knots, n_samples, period_ns)
+    knots = Knots.sample(trajectory, (n_samples - 1) * cfg.period_ns, cfg.knot_ns)
+    return ReferenceTable.from_knots(knots, n_samples, cfg.period_ns)
 
 
 def build_trajectory(cfg: Config) -> Trajectory:
@@ -85,15 +83,15 @@ def build_trajectory(cfg: Config) -> Trajectory:
             path = Path(cfg.config_dir) / path
         lam = None if tr.smoothing < 0 else tr.smoothing
         traj = SampledTrajectory.from_csv(path, cfg.robot.joints, lam)
-    run_up = float(cfg.trial.run_up)
+    run_up = cfg.trial.run_up
     return RunUp(traj, run_up) if run_up > 0 else traj
 
 
 def id_table(cfg: Config, model: RobotModel, ref: ReferenceTable) -> FloatArray:
     """Eq. 4 on ``ref``'s grid with the friction ``robot.*`` assumes, (N, n) [N·m]."""
     r = cfg.robot
-    return inverse_dynamics_table(model, ref, np.asarray(r.viscous),
-                                  np.asarray(r.coulomb), r.coulomb_velocity)
+    return inverse_dynamics_table(model, ref, r.viscous,
+                                  r.coulomb, r.coulomb_velocity)
 
 
 def build_plant(cfg: Config, nominal: RobotModel, period: float) -> Plant:
@@ -119,12 +117,12 @@ def build_plant(cfg: Config, nominal: RobotModel, period: float) -> Plant:
         period,
         p.substeps,
         p.integrator,
-        np.asarray(cfg.robot.effort_limit),
-        Friction(np.asarray(p.viscous), np.asarray(p.coulomb), p.coulomb_velocity),
+        cfg.robot.effort_limit,
+        Friction(p.viscous, p.coulomb, p.coulomb_velocity),
         SensorModel(p.sensor_resolution, p.sensor_noise, p.velocity_resolution,
                     p.velocity_noise),
-        Disturbance(np.asarray(p.disturbance_amplitude), np.asarray(p.disturbance_omega),
-                    np.asarray(p.noise_torque_std), p.noise_torque_cutoff),
+        Disturbance(p.disturbance_amplitude, p.disturbance_omega,
+                    p.noise_torque_std, p.noise_torque_cutoff),
         seed=cfg.seed,
     )
 
@@ -132,7 +130,7 @@ def build_plant(cfg: Config, nominal: RobotModel, period: float) -> Plant:
 def build_pd(cfg: Config) -> PDController:
     """The PD feedback of ``cfg.controller``."""
     c = cfg.controller
-    return PDController(np.asarray(c.kp), np.asarray(c.kd), c.velocity,
+    return PDController(c.kp, c.kd, c.velocity,
                         c.velocity_cutoff)
 
 
@@ -143,8 +141,8 @@ def build_law(cfg: Config) -> LearningLaw:
     it builds its reference for a trial's length exactly as the nodes do.
     """
     lc = cfg.learning
-    limit = np.asarray(lc.feedforward_limit)
-    rate = float(cfg.trial.rate)
+    limit = lc.feedforward_limit
+    rate = cfg.trial.rate
     if lc.law == "paper":
         return PaperLaw(lc.gamma, limit)
     if lc.law == "robust":
@@ -158,7 +156,7 @@ def build_law(cfg: Config) -> LearningLaw:
 def build_envelope(cfg: Config, model: RobotModel) -> Envelope:
     """The trial's safety envelope from ``safety.*`` and the model's joint limits."""
     sc = cfg.safety
-    return Envelope(model.lower, model.upper, float(sc.limit_margin),
+    return Envelope(model.lower, model.upper, sc.limit_margin,
                     np.asarray(sc.max_tracking_error, dtype=np.float64))
 
 
@@ -236,13 +234,12 @@ class Experiment:
         self.duration = float(tr.duration if duration is None else duration)
         if not self.duration > 0:
             raise IlcConfigError("trial.duration", self.duration, "must be > 0 s")
-        self.rate = float(tr.rate)
-        self.period_ns = round(1e9 / self.rate)
-        self.period = self.period_ns * 1e-9
+        self.rate = tr.rate
+        self.period_ns, self.period = cfg.period_ns, cfg.period
         # The run-up (trial.run_up) comes before the trajectory's t = 0: it is run and learned,
         # and left out of the trial's figures, which are eq. 33's. It ends on a sample, so
         # that the figures begin exactly where the trajectory does.
-        run_up = float(tr.run_up)
+        run_up = tr.run_up
         if abs(run_up * self.rate - round(run_up * self.rate)) > 1e-6:
             raise IlcConfigError("trial.run_up", run_up, "must be a whole number of control "
                                  f"periods (1 / trial.rate = {1 / self.rate:g} s)")
@@ -256,9 +253,8 @@ class Experiment:
         self.trajectory = build_trajectory(cfg)
         # The reference travels as knots (see Knots); offline builds its table from the
         # same knots the nodes receive, so both hold the same numbers.
-        knot_ns = round(1e9 / float(tr.reference_rate))
         self.knots = Knots.sample(self.trajectory, (self.n_samples - 1) * self.period_ns,
-                                  knot_ns)
+                                  cfg.knot_ns)
         self.ref = ReferenceTable.from_knots(self.knots, self.n_samples, self.period_ns)
         # whether a configuration is valid must not depend on the trial length
         check_reference(cfg, self.joints, self.model.lower, self.model.upper,
@@ -357,6 +353,6 @@ def build_mixer(cfg: Config, model: RobotModel, hardware: bool,
     s = cfg.safety
     guard, lines = hardware_guard(cfg, model, Experiment(cfg, model=model).ref) \
         if hardware else (None, [])
-    return Mixer(np.asarray(cfg.robot.effort_limit), np.asarray(s.hold_kp),
-                 np.asarray(s.hold_kd), model.gravity, float(s.watchdog_timeout),
+    return Mixer(cfg.robot.effort_limit, s.hold_kp,
+                 s.hold_kd, model.gravity, s.watchdog_timeout,
                  hold_off_trial=hardware, names=names, guard=guard), lines

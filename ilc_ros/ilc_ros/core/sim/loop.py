@@ -208,9 +208,9 @@ class SimSession:
         ``graph.step_timeout`` of a validated config (relative paths from
         ``cfg.config_dir``), with the host's ``throttling`` counters (see
         :attr:`throttling`)."""
-        period_ns = round(1e9 / cfg.trial.rate)
-        plant = build_plant(cfg, build_model(cfg), period_ns * 1e-9)
-        sim = cls(plant, period_ns, lockstep, float(cfg.graph.step_timeout))
+        period_ns = cfg.period_ns
+        plant = build_plant(cfg, build_model(cfg), cfg.period)
+        sim = cls(plant, period_ns, lockstep, cfg.graph.step_timeout)
         sim.effort_limit = np.asarray(cfg.robot.effort_limit, dtype=np.float64)
         sim.throttling = throttling
         return sim
@@ -221,7 +221,7 @@ class SimSession:
         return self.loop.i if self.loop is not None else -1
 
     def reset(self, readers: int = 3, writers: int = 1) -> str | None:
-        """The reset service: the plant at the prepared trial's q_d(0), q̇_d(0) (A2).
+        """The reset service: the plant at the prepared trial's q_d(0), q̇_d(0) (its start).
 
         Parameters
         ----------

@@ -183,7 +183,7 @@ class Plant:
         self._hot_cvel = np.zeros(self.n)
 
     def reset(self, q0: FloatArray, v0: FloatArray, trial: int = 0) -> None:
-        """Put the arm at ``q0`` [rad] moving at ``v0`` [rad/s] with ``t = 0`` (assumption A2)."""
+        """Put the arm at ``q0`` [rad] moving at ``v0`` [rad/s] with ``t = 0`` (the reset)."""
         self.q = as_vector(q0, self.n, "q0").copy()
         self.v = as_vector(v0, self.n, "v0").copy()
         self.t = 0.0

@@ -1,10 +1,10 @@
-"""Synthetic, realistic trial bags for the recording tests (no ROS node is started).
+"""Synthetic, realistic trial bags for the recording tests and benchmarks (no ROS node is started).
 
 Messages are real ROS messages serialized with ``rclpy.serialization.serialize_message``
 (no ``rclpy.init`` needed) and written with :class:`TrialBagWriter` in the order and with
 the stamps a lockstep graph run produces them.
 
-Run as a script, ``synth.py crash RUN_DIR``, it writes ``trial_0000`` completely, then
+Run as ``python -m ilc_ros.testing.synth crash RUN_DIR``, it writes ``trial_0000`` completely, then
 writes ``trial_0001`` message by message, printing ``CHUNKS k`` each time a chunk reaches
 the file, until it is killed (the fault-injection test).
 """
@@ -19,14 +19,15 @@ from pathlib import Path
 
 import numpy as np
 from builtin_interfaces.msg import Duration, Time
-from ilc_ros.recording import TrialBagWriter
-from ilc_ros.recording.reader import TRUE_JOINT_STATES
-from ilc_ros.transport import topics as tp
 from rclpy.serialization import serialize_message
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension, String
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
+
+from ilc_ros.recording import TrialBagWriter
+from ilc_ros.recording.reader import TRUE_JOINT_STATES
+from ilc_ros.transport import topics as tp
 
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 PERIOD_NS = 1_000_000  # 1 kHz
@@ -264,4 +265,4 @@ if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "crash":
         _crash_writer(Path(sys.argv[2]))
     else:
-        sys.exit("usage: synth.py crash RUN_DIR")
+        sys.exit("usage: python -m ilc_ros.testing.synth crash RUN_DIR")

@@ -30,7 +30,8 @@ Not modelled: the action interface, path and goal tolerances and goal_time (defa
 PID (used only with velocity/effort-only command interfaces), the deceleration on cancel
 and the command timeout.
 
-Usage: python standin_jtc.py --seconds 300 [--kp 25 --ki 40 --kd 0.4 --payload 0.05 ...]
+Usage: python -m ilc_ros.testing.standin_jtc --seconds 300 [--kp 25 --ki 40 --kd 0.4
+--payload 0.05 ...]
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import sys
 from dataclasses import dataclass
 
 import numpy as np
+
 from ilc_ros.core.config.schema import validate_config
 from ilc_ros.core.protocol.jtc_plan import Points
 from ilc_ros.core.sim.experiment import build_model, build_plant
@@ -197,12 +199,13 @@ class JtcArm:
 
 def _ros_main(a: argparse.Namespace, v: Variant) -> None:
     import rclpy
-    from ilc_ros.transport.joint_trajectory import points_from_msg
     from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
     from rclpy.node import Node
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
+
+    from ilc_ros.transport.joint_trajectory import points_from_msg
 
     try:  # a controller manager runs real-time; the nearest a test may ask for
         os.nice(-10)

@@ -1,12 +1,13 @@
 """Publishes malformed /joint_states and /effort_controller/commands during a trial.
 
-Used by test_safety.py (ISSUE #5, must-show 3). Every message it sends is malformed in
-one of the ways the issue lists: NaN or inf, the wrong length, unknown or missing joint
-names, a stamp older than the graph's latest sample, or an absurd magnitude. Meanwhile
-it checks what the graph itself publishes: every stamped command on /ilc/effort/total
-(the mixer's only) and the plant's true trajectory must be finite. Writes a JSON report.
+Used by test/graph/test_safety.py (issue 5, must-show 3) and scripts/bench_graph.py.
+Every message it sends is malformed in one of the ways the issue lists: NaN or inf, the
+wrong length, unknown or missing joint names, a stamp older than the graph's latest
+sample, or an absurd magnitude. Meanwhile it checks what the graph itself publishes:
+every stamped command on /ilc/effort/total (the mixer's only) and the plant's true
+trajectory must be finite. Writes a JSON report.
 
-Usage: python fuzzer.py --count 12000 --report out.json [--tag TEXT]
+Usage: python -m ilc_ros.testing.fuzzer --count 12000 --report out.json [--tag TEXT]
 """
 
 from __future__ import annotations
@@ -14,19 +15,19 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 
 import numpy as np
 import rclpy
 from builtin_interfaces.msg import Time
-from ilc_ros.nodes._common import realtime_priority
-from ilc_ros.transport.protocol import End, PlantDone, Started, parse_event
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Float64MultiArray, String
+
+from ilc_ros.host.realtime import NODE_RTTIME_US, apply_priority
+from ilc_ros.transport.protocol import End, PlantDone, Started, parse_event
 
 JOINTS = ["joint1", "joint2", "joint3", "joint4"]
 NAN, INF = float("nan"), float("inf")
@@ -134,9 +135,9 @@ def main() -> None:
     a = ap.parse_args()
     # A normal-priority DDS peer of SCHED_FIFO nodes on 2 cores livelocked the graph once
     # (two nodes at 100 % CPU, nothing logged, fuzzers starved): share the nodes'
-    # priority, the way a node applies it, so a waiter that yields lets this process run.
-    os.environ["ILC_RT_PRIORITY"] = str(a.rt_priority)
-    realtime_priority()
+    # priority, the way a node applies it (nodes._common.realtime_priority), so a waiter
+    # that yields lets this process run.
+    apply_priority(a.rt_priority, NODE_RTTIME_US)
     rclpy.init()
     node = Fuzzer()
     ex = SingleThreadedExecutor()

@@ -20,7 +20,9 @@ and raises :class:`CpuCapUnavailableError` (a test skips on it) when neither wor
 
 ``freeze(pids, seconds)`` stops processes (SIGSTOP) and continues them (SIGCONT), as
 test/conftest.py's ``run_and_kill(stall=...)`` does for a named victim; ``tree(pid)``
-lists a process and its descendants, to freeze or cap a whole runner.
+lists a process and its descendants, to freeze or cap a whole runner;
+``processes_mentioning(text)`` finds processes by their command line, and
+``cpu_seconds(pid)`` tells what one used.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 __all__ = ["CpuCap", "CpuCapUnavailableError", "cpu_cap", "freeze", "mechanism", "tree",
-           "cpu_seconds"]
+           "cpu_seconds", "processes_mentioning"]
 
 PERIOD_US = 10_000  # 10 ms: short enough that a capped 200 Hz loop is throttled per cycle
 V1_DEFAULT = Path("/sys/fs/cgroup/cpu")
@@ -218,6 +220,22 @@ def tree(pid: int) -> list[int]:
         out.append(p)
         todo.extend(sorted(children.get(p, [])))
     return out
+
+
+def processes_mentioning(text: str) -> list[tuple[int, str]]:
+    """``(pid, command line)`` of the live processes, this one aside, whose command line
+    contains ``text`` (a run directory, a ``--tag``)."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        if not proc.name.isdigit() or int(proc.name) == os.getpid():
+            continue
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append((int(proc.name), cmd))
+    return found
 
 
 def freeze(pids: Iterable[int], seconds: float) -> None:
