@@ -44,15 +44,16 @@ def test_trial_starts_at_rest_meets_q_ref_at_sample_0_and_ends_at_rest() -> None
     assert p.effort is None
 
 
-def test_effort_interface_carries_inverse_dynamics_plus_memory() -> None:
+def test_effort_interface_carries_inverse_dynamics_and_the_learned_reference() -> None:
     exp = experiment(command_interfaces=["position", "effort"])
     learner = make_learner(exp)
-    assert isinstance(learner, EffortLearner)
-    tau = np.full((exp.n_samples, 4), 0.1)
-    p = learner.points(tau, 10**9)
+    assert isinstance(learner, EffortLearner) and learner.unit == "rad"
+    dq = np.full((exp.n_samples, 4), 0.01)
+    p = learner.points(dq, 10**9)
     i0 = int(np.searchsorted(p.t_ns, round(exp.cfg.hardware.run_up * 1e9)))
-    np.testing.assert_allclose(p.effort[i0], exp.tau_id[0] + 0.1, atol=1e-12)
-    np.testing.assert_allclose(p.q[i0], exp.ref.q[0], atol=1e-12)
+    np.testing.assert_allclose(p.effort[i0], exp.tau_id[0], atol=1e-12)
+    np.testing.assert_allclose(p.q[i0], exp.ref.q[0] + 0.01, atol=1e-12)
+    np.testing.assert_allclose(learner.target(dq), p.q[0])
     np.testing.assert_allclose(p.effort[-1], exp.model.gravity(p.q[-1]))  # at rest: gravity
 
 

@@ -30,7 +30,7 @@ def test_colcon_build_and_run_installed_executable(tmp_path: Path,
     exe = lib / "ilc_ros" / "pd_controller_node"
     assert exe.is_file(), sorted(p.name for p in (lib / "ilc_ros").iterdir())
     site = next(lib.glob("python3*/site-packages"))
-    assert (site / "ilc_ros" / "core" / "controllers.py").is_file()
+    assert (site / "ilc_ros" / "core" / "control" / "controllers.py").is_file()
     share = tmp_path / "install" / "ilc_ros" / "share" / "ilc_ros"
     assert (share / "package.xml").is_file() and (share / "urdf").is_dir()
     env["PYTHONPATH"] = str(site)

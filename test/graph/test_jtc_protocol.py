@@ -37,6 +37,39 @@ def test_learns_a_reference_correction_and_every_trajectory_is_accepted() -> Non
 
 
 @pytest.mark.slow
+def _floor(results: list[object]) -> tuple[float, float]:
+    worst = np.array([r.rmse.max() for r in results])  # type: ignore[attr-defined]
+    return float(worst[0] / worst[5]), float(worst[5])
+
+
+@pytest.mark.slow
+def test_position_only_through_a_read_update_write_cycle_reaches_30x_in_5_trials() -> None:
+    # issue 23 (a): the stock stack at 100 Hz, commands acting one cycle after the state
+    # they answer; 20 s of eq. 33, trial 0 over trial 5 on the worst joint
+    assert Variant().ruw
+    results, arm, _ = run_offline(config(duration=20.0, iterations=5), Variant())
+    ratio, last = _floor(results)
+    assert arm.rejected == [] and ratio >= 30.0, (ratio, last)
+    design = results[0].extra["design"]
+    assert max(design["rho"]) < 1 and "effort" not in design
+    # the fitted dead time has the extra cycle on most joints, the lead makes up for it
+    assert sum(design["delay_s"]) >= 0.04 and min(design["lead_s"]) >= 0.01, design
+
+
+@pytest.mark.slow
+def test_position_and_effort_through_a_read_update_write_cycle_reach_30x_and_1_mrad() -> None:
+    # issue 23 (b): the JTC passes each point's effort (tau_ID) through; dq is learned
+    cfg = config(duration=20.0, iterations=5,
+                 **{"hardware.command_interfaces": "[position,effort]"})
+    results, arm, sent = run_offline(cfg, Variant(effort=True))
+    ratio, last = _floor(results)
+    assert arm.rejected == [] and ratio >= 30.0 and last <= 1e-3, (ratio, last)
+    assert all(p.effort is not None for p in sent if p.kind == "trial")
+    design = results[0].extra["design"]
+    assert design["effort"] == "tau_ID" and max(design["rho"]) < 1
+
+
+@pytest.mark.slow
 def test_a_soft_servo_without_integral_action_learns_its_sag_away() -> None:
     soft = Variant(kp=12, ki=0, kd=0.3, payload=0.15, coulomb=0.1, profile_ms=40)
     results, arm, _ = run_offline(config(duration=8.0, iterations=4), soft)

@@ -198,8 +198,9 @@ def _fig4(rows: list[TrialRow], joints: list[str], path: Path, paper: bool) -> N
 
 
 def _fig_feedforward(last: TrialRecord, k_last: int, path: Path) -> None:
-    hw = last.config.get("hardware", {})
-    if hw.get("interface") == "trajectory" and "effort" not in hw.get("command_interfaces", []):
+    # A trajectory run learns dq [rad] through either interface (with effort, the points
+    # carry tau_ID besides): its memory is the reference correction, not a torque.
+    if last.config.get("hardware", {}).get("interface") == "trajectory":
         from ilc_ros.report.trajectory_figure import fig_reference_correction
 
         _save(fig_reference_correction(last, k_last), path)

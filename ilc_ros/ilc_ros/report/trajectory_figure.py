@@ -1,7 +1,8 @@
-"""The report's figure of a position-only trajectory run: the learned reference correction.
+"""The report's figure of a trajectory run: the learned reference correction.
 
-Such a run (``hardware.interface: trajectory``, ``command_interfaces: [position]``) learns
-``dq`` [rad] with ``q_ref = q_d + dq``, not a torque; its memory is plotted in mrad.
+Such a run (``hardware.interface: trajectory``, position or position and effort command
+interfaces) learns ``dq`` [rad] with ``q_ref = q_d + dq``, not a torque (with effort the
+points carry tau_ID besides); its memory is plotted in mrad.
 """
 
 from __future__ import annotations

@@ -62,7 +62,7 @@ def trial_data(run_dir: Path, trial: int) -> tuple[Config, np.ndarray, np.ndarra
                        f"(trials there: {sorted(k for k in bags if k is not None)})")
     rec = read_trial_bag(bags[trial], topics={tp.JOINT_STATES, tp.EFFORT_TOTAL, tp.EFFORT_ID,
                                              tp.EFFORT_FB, tp.EFFORT_ILC})
-    cfg = validate_config(rec.config, Path(rec.config.get("config_dir", ".")))
+    cfg = validate_config(rec.config)  # (the record holds its config_dir)
     q, tau = rec.q_meas, rec.tau_total
     if tau is None:  # older bags: the mixer's sum, saturated as the mixer does
         lim = cfg.robot.effort_limit

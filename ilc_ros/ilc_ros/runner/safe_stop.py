@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
 
     args = sys.argv[1:] if argv is None else argv
     raw = json.loads(Path(args[0]).read_text())
-    cfg = validate_config(raw, Path(raw.get("config_dir", ".")))
+    cfg = validate_config(raw)  # (the record holds its config_dir)
     model = build_model(cfg)
     jmap = JointMap(cfg.robot.joints)
     limit = np.asarray(cfg.robot.effort_limit)

@@ -23,7 +23,9 @@ JointTrajectoryController (ros2_controllers, jazzy) behaviours modelled:
 - after the last point it holds the last point's positions;
 - the position written each update is the trajectory sampled one update period ahead
   (``command_next_``); a point's ``effort`` is added as feedforward when ``--effort``
-  (position and effort command interfaces, PR #1200).
+  (position and effort command interfaces, PR #1200);
+- the controller manager's read-update-write cycle (``Variant.ruw``, on by default; off
+  with ``--no-ruw``): what update k writes acts from cycle k+1 on, one bus period late.
 
 Not modelled: the action interface, path and goal tolerances and goal_time (defaults are
 0, no checks), speed scaling, partial joint goals, angle wraparound, the controller's own
@@ -69,6 +71,10 @@ class Variant:
     servo_rate: float = 500.0  # Hz; 1 kHz cost 1.4 ms a cycle, too much on 2 busy cores
     bus_rate: float = 100.0
     effort: bool = False  # position and effort command interfaces
+    # The controller manager's read-update-write cycle: what update k writes reaches the
+    # servos with cycle k's write and acts from cycle k+1 on (one bus period late), as on
+    # a real ros2_control stack; False: at once (the stand-in before issue 23).
+    ruw: bool = True
 
 
 class JtcArm:
@@ -95,6 +101,7 @@ class JtcArm:
         self.prof_t = 1.0
         self.integral = np.zeros(4)
         self.ff = np.zeros(4)
+        self.written: tuple[np.ndarray, np.ndarray] | None = None  # last cycle's write
         self.ff_table: np.ndarray | None = None
         self.ff_t = np.zeros(1, dtype=np.int64)
         self.last_ns: int | None = None
@@ -169,7 +176,13 @@ class JtcArm:
             self._activate(self.pending, now_ns, q, v)
             self.pending = None
         if self.active is not None:
-            self.goal, self.ff = self._sample(now_ns + self.bus_ns)
+            goal, ff = self._sample(now_ns + self.bus_ns)
+            if not self.v.ruw:
+                self.goal, self.ff = goal, ff
+            else:  # this cycle acts on the previous cycle's write
+                if self.written is not None:
+                    self.goal, self.ff = self.written
+                self.written = (goal, ff)
         self.prof_from = self._profile()
         self.prof_to, self.prof_t = self.goal.copy(), 0.0
         effort = self.plant.last_effort.copy()
@@ -266,12 +279,12 @@ def main() -> None:
               "armature", "servo_rate", "bus_rate"):
         ap.add_argument(f"--{f.replace('_', '-')}", type=float, default=getattr(d, f))
     ap.add_argument("--effort", action="store_true")
+    ap.add_argument("--no-ruw", dest="ruw", action="store_false")
     ap.add_argument("--topic", default="/arm_controller/joint_trajectory")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--tag", default="", help="ignored: lets a test find its processes")
     a = ap.parse_args()
-    v = Variant(**{f: getattr(a, f) for f in Variant.__dataclass_fields__ if f != "effort"},
-                effort=a.effort)
+    v = Variant(**{f: getattr(a, f) for f in Variant.__dataclass_fields__})
     _ros_main(a, v)
 
 

@@ -7,9 +7,8 @@ two ways of learning through such a controller:
 
 - :class:`ReferenceLearner` (position command interface only): the points carry
   ``q_ref = q_d + dq`` and :class:`~ilc_ros.core.laws.reference_ilc.ReferenceLaw` learns dq.
-- :class:`EffortLearner` (position and effort): the points carry q_d and, as effort,
-  ``tau_ID + tau_ILC``; the project's effort law learns tau_ILC from the PD torque of the
-  measured error (``controller.kp``, ``controller.kd``), as it learns from the PD node's.
+- :class:`EffortLearner` (position and effort): the points carry ``q_d + dq`` and, as
+  effort, the inverse-dynamics feedforward tau_ID; dq is learned as above.
 """
 
 from __future__ import annotations
@@ -22,7 +21,7 @@ import numpy as np
 from ilc_ros.core.checks import FloatArray
 from ilc_ros.core.config import Config
 from ilc_ros.core.errors import IlcConfigError
-from ilc_ros.core.filters import QFilter, fill_gaps
+from ilc_ros.core.filters import QFilter
 from ilc_ros.core.laws.reference_ilc import ReferenceLaw, design_reference_law, identify_servo
 from ilc_ros.core.protocol.homing import QuinticMove
 from ilc_ros.core.sim.experiment import Experiment
@@ -121,7 +120,7 @@ def trial_points(exp: Experiment, correction: FloatArray, start_ns: int, stop_s:
         Length of the stop after the trial (``hardware.stop_time``) and of the run-up
         before it (``hardware.run_up``).
     effort : (N, n) ndarray [N·m] or None
-        Feedforward on the grid (tau_ID + tau_ILC), for a JTC with an effort interface.
+        Feedforward on the grid (tau_ID), for a JTC with an effort interface.
     """
     kn = exp.knots
     dq = np.asarray(correction, dtype=np.float64)
@@ -233,32 +232,30 @@ class ReferenceLearner:
             self.design = {"trial": trial, "design": lc.reference_design,
                            "gain": self.law.gain.tolist(),
                            "lead_s": (self.law.lead * exp.period).tolist(),
+                           # the servo's dead time, the stack's read-update-write cycle in it
+                           "delay_s": (model.delay * exp.period).tolist(),
                            "rho": None if rho is None else rho.tolist(),
                            "model": model.as_dict()}
         return self.law.update(memory, exp.ref.q - q)
 
 
-class EffortLearner:
-    """Position-and-effort JTC: memory tau_ILC (N, n) [N·m]; the configured effort law."""
+class EffortLearner(ReferenceLearner):
+    """Position-and-effort JTC: the points carry ``q_d + dq`` and, as effort, tau_ID.
 
-    unit = "N·m"
-
-    def __init__(self, exp: Experiment) -> None:
-        self.exp = exp
-        self.law = exp.make_law()
-        c = exp.cfg.controller
-        self.kp, self.kd = c.kp, c.kd
-        self.design: dict[str, Any] = {}
+    The inverse-dynamics feedforward takes out most of what the servo loop would correct;
+    what it leaves (model error, the servo's lag and the controller manager's
+    read-update-write cycle) is learned as the reference correction dq [rad], with the law
+    designed, like :class:`ReferenceLearner`'s, on the servo model fitted to trial 0 (its
+    dead time includes the cycle; the lead compensates it; rho < 1 is checked). Learning a
+    torque from the PD torque of the error instead, through a servo whose PID answers the
+    same error, converged at 1.4-1.7x in five trials on the stand-in with that cycle.
+    """
 
     def points(self, memory: FloatArray, start_ns: int) -> Points:
-        """q_d with effort tau_ID + tau_ILC."""
+        """``q_d + dq`` with effort tau_ID."""
         hw = self.exp.cfg.hardware
-        return trial_points(self.exp, np.zeros_like(memory), start_ns, hw.stop_time,
-                            hw.run_up, self.exp.tau_id + memory)
-
-    def target(self, memory: FloatArray) -> FloatArray:
-        """The run-up's start into q_d(0): the effort carries the correction."""
-        return np.asarray(self.points(memory, 0).q[0])
+        return trial_points(self.exp, memory, start_ns, hw.stop_time, hw.run_up,
+                            self.exp.tau_id)
 
     def home_effort(self, memory: FloatArray) -> FloatArray | None:
         """The run-up's first effort (gravity at its start), blended in."""
@@ -268,10 +265,10 @@ class EffortLearner:
 
     def update(self, memory: FloatArray, trial: int, q: FloatArray,
                v: FloatArray) -> FloatArray:
-        """The effort law fed the PD torque of the measured error (N, n) [N·m]."""
-        e, _ = fill_gaps(self.exp.ref.q - q)
-        ed, _ = fill_gaps(self.exp.ref.qd - v)
-        return self.law.update(memory, self.kp * e + self.kd * ed)
+        """The next dq (N, n) [rad] from the measured q, v (NaN where missing)."""
+        out = super().update(memory, trial, q, v)
+        self.design.setdefault("effort", "tau_ID")
+        return out
 
 
 def make_learner(exp: Experiment) -> ReferenceLearner | EffortLearner:

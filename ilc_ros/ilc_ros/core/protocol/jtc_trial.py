@@ -70,7 +70,7 @@ class TrajectoryTrials:
     exp : Experiment
     learner : ReferenceLearner or EffortLearner
     book : MemoryBook
-        Its memory is the first trial's (dq [rad] or tau_ILC [N·m]).
+        Its memory is the first trial's (dq [rad], with either learner).
     iterations : int
     first : int
         The first trial's index.
