@@ -149,7 +149,7 @@ def test_halving_the_integration_step_changes_trial0_by_under_1_percent(
     assert exp.duration == 20.0
     fine = exp.run_trial(exp.zero_memory(), 0, exp.make_plant(), exp.make_pd()).rmse
     coarse = paper_run.rmse[0]  # paper.yaml runs 4 substeps
-    assert config("paper")["plant"]["substeps"] == 4
+    assert config("paper").plant.substeps == 4
     change = np.abs(fine / coarse - 1)
     assert np.all(change < 0.01), f"substeps 4 {coarse} vs 8 {fine}: {change}"
 
