@@ -199,3 +199,26 @@ def test_nothing_cites_outside_the_repository(where: str) -> None:
            for i, line in enumerate(p.read_text(errors="replace").splitlines(), 1)
            if any(ref in line for ref in OUTSIDE)]
     assert not bad, f"citations of {OUTSIDE} (material beside the repository): {bad}"
+
+
+def runtime_severity_calls(source: str) -> list[int]:
+    """Lines that call a logger method chosen at run time (``(log.error if x else
+    log.info)(text)``, ``getattr(log, level)(text)``): rclpy ties each call site to one
+    severity and raises on the second, so a node crashed the first time both were used."""
+    lines = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Call) and isinstance(node.func, (ast.IfExp, ast.Call)):
+            f = node.func
+            picked = isinstance(f, ast.IfExp) or (isinstance(f, ast.Call) and isinstance(
+                f.func, ast.Name) and f.func.id == "getattr")
+            if picked and "log" in ast.unparse(f).lower():
+                lines.append(node.lineno)
+    return lines
+
+
+def test_no_log_call_picks_its_severity_at_run_time() -> None:
+    bad = {f"{p.relative_to(ROOT)}:{n}" for p in _modules().values()
+           for n in runtime_severity_calls(p.read_text())}
+    assert not bad, f"one call site per severity (rclpy raises otherwise): {sorted(bad)}"
+    assert runtime_severity_calls("(log.error if e else log.info)(t)\n") == [1]
+    assert runtime_severity_calls("getattr(self.get_logger(), level)(t)\n") == [1]

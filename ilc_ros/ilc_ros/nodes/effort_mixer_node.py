@@ -129,9 +129,10 @@ class EffortMixerNode(IlcNode):
                     wall_ns=time.time_ns()) if isinstance(a, Fault) else ev_.Fault(
                     -1, source=self.get_name(), reason=a.reason,
                     wall_ns=time.time_ns())))
+            elif a.level == "error":  # (rclpy wants one call site per severity: a shared
+                self.get_logger().error(a.text)  # one raised once a trial had both)
             else:
-                log = self.get_logger()
-                (log.error if a.level == "error" else log.info)(a.text)
+                self.get_logger().info(a.text)
 
     def destroy_node(self) -> None:
         """Leave the arm a command it may keep (:meth:`Mixer.final`), then go."""
