@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     cfg = validate_config(raw)  # (the record holds its config_dir)
     model = build_model(cfg)
     jmap = JointMap(cfg.robot.joints)
-    limit = np.asarray(cfg.robot.effort_limit)
+    limit = cfg.robot.effort_limit
     state: dict[str, Any] = {"q": None, "asked": False, "done": False}
     LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,  # noqa: N806
                             reliability=ReliabilityPolicy.RELIABLE,

@@ -227,11 +227,11 @@ class _Loops:
     @classmethod
     def of(cls, cfg: Config, model: RobotModel, ref: ReferenceTable, count: int) -> _Loops:
         """The loops of ``cfg`` with ``model`` (the nominal) at ``count`` poses along ``ref``."""
-        c, dz, rate = cfg.controller, cfg.design, float(cfg.trial.rate)
+        c, dz, rate = cfg.controller, cfg.design, cfg.trial.rate
         T = 1.0 / rate  # noqa: N806
         modelled, fric = np.asarray(cfg.robot.viscous, float), np.asarray(dz.friction, float)
         lin = linearise(model, _poses(ref, count))
-        return cls(rate, T, float(dz.delay), float(dz.mass_uncertainty), c.velocity,
+        return cls(rate, T, dz.delay, dz.mass_uncertainty, c.velocity,
                    math.exp(-2 * math.pi * c.velocity_cutoff * T), modelled,
                    np.minimum(np.asarray(dz.friction_min, float), fric) + modelled,
                    fric + modelled, np.einsum("tii->ti", lin.mass),
@@ -270,7 +270,7 @@ def design_check(cfg: Config, model: RobotModel, ref: ReferenceTable,
     With ``margins=False`` the gain margins are not searched (the law only needs its Q).
     """
     c, lc, n, lp = cfg.controller, cfg.learning, model.n, _Loops.of(cfg, model, ref, 12)
-    law, gamma = lc.law, float(lc.gamma)
+    law, gamma = lc.law, lc.gamma
     kp, kd = np.asarray(c.kp, float), np.asarray(c.kd, float)
     rho = np.zeros(n)
     worst = np.zeros((n, len(_W)))  # max over poses and corners of |1 + gamma H G|
@@ -347,14 +347,14 @@ def _law_lines(rep: DesignReport, cfg: Config, mx: FloatArray, nom: FloatArray,
             + (f"not monotonic above {over.min():.3g} Hz (the error regrows over many "
                "trials; learning.monitor guards it)" if over.size else "monotonic"))
         return
-    if not float(lc.q_cutoff) < rate / 2:  # the Q-filter's own rule, checked first
+    if not lc.q_cutoff < rate / 2:  # the Q-filter's own rule, checked first
         raise IlcConfigError("learning.q_cutoff", lc.q_cutoff,
                              f"must be in (0, {rate / 2}) Hz (Nyquist)")
-    cap = min(float(lc.q_cutoff), 0.45 * rate)
+    cap = min(lc.q_cutoff, 0.45 * rate)
     fc, robust_ok = cap, True
     if law == "model":
         fc, mx, nom, robust_ok = _model_cutoff(loops, cap, rate, order,
-                                               1.0 - float(cfg.design.margin))
+                                               1.0 - cfg.design.margin)
     q = _q_gain(fc, rate, order)
     rep.factor, rep.q_cutoff = float(np.max(q * mx)), fc
     f_nom = float(np.max(q * nom))
@@ -385,18 +385,18 @@ def model_law(cfg: Config, model: RobotModel,
     length, for ``trial.duration`` here); the correction leads by half a sample plus
     ``design.delay``.
     """
-    lc, c, rate = cfg.learning, cfg.controller, float(cfg.trial.rate)
+    lc, c, rate = cfg.learning, cfg.controller, cfg.trial.rate
 
     def qfilter(n: int) -> QFilter:
         fc = design_check(cfg, model, reference(n), strict=False, margins=False).q_cutoff
         return QFilter(float(fc if fc is not None else lc.q_cutoff), rate, lc.q_order)
 
-    law = ModelLaw(model, reference, 1.0 / rate, np.asarray(c.kp), np.asarray(c.kd),
+    law = ModelLaw(model, reference, 1.0 / rate, c.kp, c.kd,
                    c.velocity, c.velocity_cutoff, qfilter, lc.gamma,
-                   0.5 + float(cfg.design.delay) * rate,
-                   np.asarray(lc.feedforward_limit),
-                   np.asarray(cfg.design.friction_min)
-                   + np.asarray(cfg.robot.viscous))
+                   0.5 + cfg.design.delay * rate,
+                   lc.feedforward_limit,
+                   cfg.design.friction_min
+                   + cfg.robot.viscous)
     # Linearise now, at start-up, not after trial 0: an update that takes seconds between
     # trials delays the next homing move (measured on the loaded machine: it then began
     # late and was judged failed at once, with the arm still moving from the trial).
@@ -476,8 +476,8 @@ def latency_budget(cfg: Config, model: RobotModel, ref: ReferenceTable
     # LATENCY_MARGIN: the tolerance is the worst corner's already; a fifth more for what
     # the decoupled model leaves out (the coupling between joints, the arm's own transport).
     derived = LATENCY_MARGIN * max(0.0, float(tol.min()) - known)
-    bound = float(s.max_latency) if s.max_latency > 0 else derived
-    (hkp, hkd), brake_delay = gains[1], float(s.brake_delay)
+    bound = s.max_latency if s.max_latency > 0 else derived
+    (hkp, hkd), brake_delay = gains[1], s.brake_delay
     scale = _BRAKE_SCALES[-1]
     for cand in _BRAKE_SCALES:  # gravity fed back: only the model's error in it is left
         if all(lp.stable(jn, hkp[jn] * cand**2, hkd[jn] * cand, d, residual=True)

@@ -121,7 +121,7 @@ class HardwarePhase:
         # rest outside the tolerance (gravity and payload the model lacks), added to the
         # next moves' hold so that they settle within a few encoder counts. The error is
         # that of the pose q_d(0), the same for every trial: kept for the whole run.
-        self.kp = np.asarray(cfg.controller.kp, dtype=np.float64)
+        self.kp = cfg.controller.kp
         self.offset = np.zeros(exp.n)
 
     def observe(self, ns: int, q: FloatArray, v: FloatArray) -> bool:

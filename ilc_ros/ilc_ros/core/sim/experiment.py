@@ -249,7 +249,7 @@ class Experiment:
         self.model = build_model(cfg) if model is None else model
         self.joints = list(cfg.robot.joints)
         self.n = self.model.n
-        self.effort_limit = np.asarray(cfg.robot.effort_limit, dtype=np.float64)
+        self.effort_limit = cfg.robot.effort_limit
         self.trajectory = build_trajectory(cfg)
         # The reference travels as knots (see Knots); offline builds its table from the
         # same knots the nodes receive, so both hold the same numbers.

@@ -211,7 +211,7 @@ class SimSession:
         period_ns = cfg.period_ns
         plant = build_plant(cfg, build_model(cfg), cfg.period)
         sim = cls(plant, period_ns, lockstep, cfg.graph.step_timeout)
-        sim.effort_limit = np.asarray(cfg.robot.effort_limit, dtype=np.float64)
+        sim.effort_limit = cfg.robot.effort_limit
         sim.throttling = throttling
         return sim
 
